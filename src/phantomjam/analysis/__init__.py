@@ -1,0 +1,1 @@
+"""Analysis of recordings (never imports the engine): figures now, metrics and stats later."""

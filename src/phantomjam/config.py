@@ -1,0 +1,340 @@
+"""Scenario configuration, validated at the edge.
+
+A :class:`Scenario` is a tree of pydantic models. Every field has a unit in its name or its
+description and a source in its description; every bound is a validation rule, so a wrong value
+fails here with the field's dotted name and its allowed range, never deep inside the engine.
+
+Three ways to set a field, applied in this order: the defaults below, a TOML file
+(``--config FILE``), then dotted overrides (``--set ring.length_m=230``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+
+class ConfigError(ValueError):
+    """A configuration value or file is wrong; the message names the field or the file."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class Ring(_Section):
+    """The single-lane ring road (seed §III.1; Stern et al. 2018)."""
+
+    length_m: float = Field(260.0, gt=0, le=100_000, description="Circumference [m]. Seed: 260 m.")
+    vehicles: int = Field(21, ge=1, le=10_000, description="Vehicles incl. the ego (vehicle 0).")
+    vehicle_length_m: float = Field(4.5, gt=0, le=30, description="Length of every vehicle [m].")
+    speed_limit_mps: float = Field(
+        7.0, gt=0, le=70, description="Speed limit U [m/s]. Seed Fig. 6 text: 7 m/s."
+    )
+
+
+class Time(_Section):
+    """Clock of a session: the traffic step and the ego's faster inner loop."""
+
+    duration_s: float = Field(
+        480.0, gt=0, le=86_400, description="Session length [s]. Seed: 480 s."
+    )
+    dt_s: float = Field(
+        0.1, gt=0, le=1.0, description="Traffic step [s] (Treiber's ballistic update, 0.1 s)."
+    )
+    ego_substeps: int = Field(
+        1,
+        ge=1,
+        le=1000,
+        description="Ego inner-loop steps per traffic step (pedal/vehicle loop at dt_s/ego_substeps;"
+        " 100 gives the 1 kHz of a control loader at dt_s = 0.1 s).",
+    )
+    record_traffic_hz: float = Field(10.0, gt=0, description="Traffic recording rate [Hz].")
+
+    @model_validator(mode="after")
+    def _rates_fit(self) -> Time:
+        steps = self.duration_s / self.dt_s
+        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+            raise ValueError(
+                f"time.duration_s ({self.duration_s}) must be a whole number of time.dt_s "
+                f"({self.dt_s})"
+            )
+        per_record = 1.0 / (self.record_traffic_hz * self.dt_s)
+        if per_record < 1 - 1e-9 or abs(per_record - round(per_record)) > 1e-6:
+            raise ValueError(
+                f"time.record_traffic_hz ({self.record_traffic_hz}) must divide the step rate "
+                f"1/time.dt_s = {1 / self.dt_s:g} Hz (allowed: 1/(k·dt_s) for k = 1, 2, …)"
+            )
+        if round(steps) % round(per_record):
+            raise ValueError(
+                "time.duration_s must be a whole number of recording intervals "
+                f"(1/time.record_traffic_hz = {1 / self.record_traffic_hz:g} s)"
+            )
+        return self
+
+    @property
+    def steps(self) -> int:
+        return round(self.duration_s / self.dt_s)
+
+    @property
+    def steps_per_record(self) -> int:
+        return round(1.0 / (self.record_traffic_hz * self.dt_s))
+
+
+class Initial(_Section):
+    """Initial state. Seed §III.1: the traffic packed behind the ego, all at rest."""
+
+    layout: Literal["packed", "uniform"] = Field(
+        "packed",
+        description="'packed': the traffic cars bumper to bumper at jam_gap_m directly behind the"
+        " ego, the empty rest of the ring ahead of it (the seed's start). 'uniform': evenly"
+        " spaced with a random perturbation (Sugiyama et al. 2008).",
+    )
+    jam_gap_m: float | None = Field(
+        None, ge=0, description="Gap in the packed queue [m]; default: traffic.min_gap_m (s0)."
+    )
+    perturbation_m: float = Field(
+        0.5, ge=0, description="'uniform': std of each car's position perturbation [m]."
+    )
+    speed_mps: float = Field(0.0, ge=0, le=70, description="Initial speed of every vehicle [m/s].")
+
+
+class Traffic(_Section):
+    """The 20 traffic cars: IDM, IIDM or ACC (IIDM + CAH), Treiber & Kesting (2013) ch. 11."""
+
+    model: Literal["idm", "iidm", "acc"] = Field("acc", description="Car-following model.")
+    desired_speed_mps: float | None = Field(
+        None, gt=0, le=70, description="v0 [m/s]; default: the speed limit (seed Fig. 6)."
+    )
+    time_headway_s: float = Field(1.0, gt=0, le=10, description="T [s] (Flow's ring: 1.0 s).")
+    max_accel_mps2: float = Field(
+        0.9, gt=0, le=10, description="a [m/s²]; calibrated regime, see docs/calibration.md."
+    )
+    comfort_decel_mps2: float = Field(1.5, gt=0, le=10, description="b [m/s²] (Flow: 1.5).")
+    min_gap_m: float = Field(2.0, ge=0, le=20, description="s0 [m] (Flow, Treiber: 2 m).")
+    delta: float = Field(4.0, gt=0, le=20, description="Free-road exponent δ (Treiber: 4).")
+    coolness: float = Field(0.99, ge=0, le=1, description="ACC coolness c (Treiber: 0.99).")
+    heterogeneity: float = Field(
+        0.05,
+        ge=0,
+        lt=0.5,
+        description="Per-car spread of v0, T and a: each multiplied by U(1−h, 1+h), seeded.",
+    )
+    noise_std_mps2: float = Field(
+        0.2, ge=0, le=5, description="Stationary std of the acceleration noise [m/s²] (Flow: 0.2)."
+    )
+    noise_correlation_s: float = Field(
+        1.0,
+        gt=0,
+        le=100,
+        description="Correlation time of the acceleration noise [s] (Ornstein–Uhlenbeck).",
+    )
+    max_decel_mps2: float = Field(
+        9.0, gt=0, le=20, description="Physical braking limit of a traffic car [m/s²]."
+    )
+
+
+class EgoVehicle(_Section):
+    """Ego longitudinal dynamics from two pedal positions (MODEL.md §3, a mid-size car)."""
+
+    mass_kg: float = Field(1500.0, gt=0, le=50_000, description="Mass incl. driver [kg].")
+    peak_drive_force_n: float = Field(6000.0, gt=0, description="Drive force at full pedal [N].")
+    max_power_w: float = Field(100_000.0, gt=0, description="Drive power limit P_max [W].")
+    powertrain_lag_s: float = Field(0.2, gt=0, le=5, description="First-order drive lag τ [s].")
+    max_brake_decel_mps2: float = Field(9.0, gt=0, le=15, description="Full-brake decel [m/s²].")
+    rolling_coeff: float = Field(0.012, ge=0, le=0.1, description="Rolling resistance C_rr [-].")
+    drag_area_m2: float = Field(0.7, ge=0, le=10, description="C_d·A [m²].")
+    air_density_kgpm3: float = Field(1.2, gt=0, le=2, description="Air density ρ [kg/m³].")
+    engine_brake_nspm: float = Field(
+        100.0,
+        ge=0,
+        le=10_000,
+        description="Engine braking with the accelerator released [N per m/s]: 100 gives"
+        " ≈ 0.47 m/s² at 7 m/s, vanishing at standstill.",
+    )
+
+
+class HumanDriver(_Section):
+    """Human-like ego: a car-following intent on delayed perception, through the pedals."""
+
+    model: Literal["idm", "iidm", "acc"] | None = Field(
+        None, description="Car-following intent; default: traffic.model."
+    )
+    reaction_time_s: float = Field(
+        1.0, ge=0, le=3, description="Perception–reaction delay [s] (Green 2000: 0.7–1.5 s)."
+    )
+    time_headway_s: float | None = Field(None, gt=0, le=10, description="T [s]; default traffic.")
+    max_accel_mps2: float | None = Field(
+        None, gt=0, le=10, description="a [m/s²]; default traffic."
+    )
+
+
+class FollowerStopper(_Section):
+    """Smooth ego: FollowerStopper speed (Stern et al. 2018; seed eq. 1–2), tracked at rate 1/τ."""
+
+    variant: Literal["seed", "stern2018"] = Field(
+        "seed", description="'seed': v in eq. 1 is the ego speed; 'stern2018': min(max(v_l,0),U)."
+    )
+    dx0_m: tuple[float, float, float] = Field(
+        (4.5, 5.25, 6.0), description="Δx⁰₁,₂,₃ [m] (Stern et al. 2018)."
+    )
+    decel_mps2: tuple[float, float, float] = Field(
+        (1.5, 1.0, 0.5), description="d₁,₂,₃ [m/s²] (Stern et al. 2018)."
+    )
+    tracking_time_s: float = Field(
+        0.5, gt=0, le=10, description="τ of a_cmd = (v_cmd − v)/τ [s] (Flow tracks in one step)."
+    )
+
+    @model_validator(mode="after")
+    def _ordered(self) -> FollowerStopper:
+        a, b, c = self.dx0_m
+        if not 0 <= a < b < c:
+            raise ValueError("ego.follower_stopper.dx0_m must satisfy 0 ≤ Δx⁰₁ < Δx⁰₂ < Δx⁰₃")
+        if min(self.decel_mps2) <= 0:
+            raise ValueError("ego.follower_stopper.decel_mps2 must all be > 0")
+        return self
+
+
+class Ego(_Section):
+    """Vehicle 0: its car and who drives it."""
+
+    driver: Literal["human", "follower_stopper"] = Field(
+        "human", description="Who drives the ego pedals in `simulate`."
+    )
+    vehicle: EgoVehicle = EgoVehicle()
+    human: HumanDriver = HumanDriver()
+    follower_stopper: FollowerStopper = FollowerStopper()
+
+
+class Metrics(_Section):
+    """Thresholds of the jam measures tracked during a run (seed App. C)."""
+
+    standstill_mps: float = Field(
+        0.1, ge=0, le=5, description="A vehicle below this speed stands still [m/s]."
+    )
+
+
+class Scenario(_Section):
+    """Everything that defines one session on the ring."""
+
+    ring: Ring = Ring()
+    time: Time = Time()
+    initial: Initial = Initial()
+    traffic: Traffic = Traffic()
+    ego: Ego = Ego()
+    metrics: Metrics = Metrics()
+    seed: int = Field(0, ge=0, lt=2**31, description="Seed of every random draw of the session.")
+
+    @model_validator(mode="after")
+    def _fits_on_ring(self) -> Scenario:
+        r = self.ring
+        jam_gap = self.jam_gap_m
+        needed = r.vehicles * r.vehicle_length_m + (r.vehicles - 1) * jam_gap
+        if needed > r.length_m:
+            raise ValueError(
+                f"ring.vehicles = {r.vehicles} cars of ring.vehicle_length_m = "
+                f"{r.vehicle_length_m} m need {needed:g} m at a gap of {jam_gap:g} m, more than "
+                f"ring.length_m = {r.length_m} m (allowed: ring.vehicles ≤ "
+                f"{math.floor((r.length_m + jam_gap) / (r.vehicle_length_m + jam_gap))})"
+            )
+        return self
+
+    @property
+    def jam_gap_m(self) -> float:
+        j = self.initial.jam_gap_m
+        return self.traffic.min_gap_m if j is None else j
+
+    @property
+    def desired_speed_mps(self) -> float:
+        v0 = self.traffic.desired_speed_mps
+        return self.ring.speed_limit_mps if v0 is None else v0
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _format_error(err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"])
+        msg = e["msg"].removeprefix("Value error, ")
+        lines.append(f"{loc}: {msg}" if loc else msg)
+    return "invalid config: " + "; ".join(lines)
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value as TOML would read it (``230``, ``0.5``, ``"acc"``, ``[1, 2]``), else
+    the raw string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``dotted.key=value`` overrides to a nested dict (a copy)."""
+    out = _deepcopy(data)
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. ring.length_m=230")
+        node = out
+        parts = key.strip().split(".")
+        for p in parts[:-1]:
+            child = node.setdefault(p, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {item!r}: {p} is a value, not a section")
+            node = child
+        node[parts[-1]] = parse_value(value.strip())
+    return out
+
+
+def _deepcopy(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: _deepcopy(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML config file; a missing or malformed file raises ConfigError naming it."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p} does not exist") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"config file {p} is not valid TOML: {e}") from None
+
+
+def build(model: type[BaseModel], data: dict[str, Any]) -> Any:
+    """Validate ``data`` as ``model``; errors become ConfigError naming each field."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(_format_error(e)) from None
+
+
+def load_scenario(
+    config: str | Path | None = None, overrides: list[str] | None = None, seed: int | None = None
+) -> Scenario:
+    """Defaults, then a TOML file, then dotted overrides, then ``seed``; validated."""
+    data = read_toml(config) if config is not None else {}
+    data = apply_overrides(data, overrides or [])
+    if seed is not None:
+        data["seed"] = seed
+    return build(Scenario, data)
+
+
+def with_updates(scenario: Scenario, **dotted: Any) -> Scenario:
+    """A validated copy of ``scenario`` with dotted-key updates, e.g.
+    ``with_updates(s, **{"traffic.max_accel_mps2": 1.0})``."""
+    data = scenario.model_dump()
+    for key, value in dotted.items():
+        node = data
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node[p]
+        node[parts[-1]] = value
+    return build(Scenario, data)

@@ -1,0 +1,32 @@
+"""Human-like ego: an IDM-family intent on perception delayed by the reaction time, put into
+the pedals through the driver's internal (steady-state) model of the car.
+
+Delay as in Treiber, Kesting & Helbing's Human Driver Model (Physica A 360, 2006): the intent
+at t uses the gap, speeds and leader acceleration perceived at t − T_r. The pedal mapping is
+:func:`phantomjam.vehicle.pedals_for_accel` at the current speed.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from phantomjam.driver.observe import ego_observation
+from phantomjam.engine.state import EgoInputs
+from phantomjam.traffic.models import accel
+from phantomjam.vehicle import pedals_for_accel
+
+
+def human_policy(structure, params, state):
+    slots = structure.delay_slots
+    obs = ego_observation(params, state)
+    memory = state.memory.at[state.step % slots].set(obs)
+    # Before t = T_r the driver recalls the start (the memory was filled with it).
+    seen = memory[(state.step - params.human.reaction_steps) % slots]
+    h = params.human
+    gap, v, vl, al = seen[0], seen[1], seen[2], seen[3]
+    wish = accel(
+        structure.human_model, gap, v, vl, al, h.v0, h.T, h.a, h.b, h.s0, h.delta, h.coolness
+    )
+    wish = jnp.maximum(wish, -params.vehicle.max_brake_decel_mps2)
+    accel_pedal, brake_pedal = pedals_for_accel(params.vehicle, wish, state.speed_mps[0])
+    return EgoInputs(accel_pedal, brake_pedal), state._replace(memory=memory)

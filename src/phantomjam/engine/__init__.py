@@ -1,0 +1,20 @@
+"""The batched JAX engine: parameters, state, the pure step and the scanned session."""
+
+from phantomjam.engine.params import Params, Structure, params_of, structure_of
+from phantomjam.engine.session import run, run_batch, run_jit
+from phantomjam.engine.state import EgoInputs, State, initial_state
+from phantomjam.engine.step import step
+
+__all__ = [
+    "EgoInputs",
+    "Params",
+    "State",
+    "Structure",
+    "initial_state",
+    "params_of",
+    "run",
+    "run_batch",
+    "run_jit",
+    "step",
+    "structure_of",
+]

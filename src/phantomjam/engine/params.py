@@ -1,0 +1,223 @@
+"""Engine parameters: a scenario turned into arrays (traced, so a new value never recompiles)
+and a small static :class:`Structure` (shapes and model choices, the only compile keys)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from phantomjam.config import Scenario
+from phantomjam.vehicle import VehicleParams
+
+BLOCK_STEPS = 64  # steps whose noise is drawn at once (a speed choice, not a model one)
+
+
+@dataclasses.dataclass(frozen=True)
+class Structure:
+    """What changes the compiled program: shapes and model choices. Everything else is data."""
+
+    vehicles: int
+    traffic_model: str
+    human_model: str
+    ego_driver: str
+    follower_stopper_variant: str
+    ego_substeps: int
+    delay_slots: int
+    steps: int
+    steps_per_record: int
+
+    @property
+    def records(self) -> int:
+        return self.steps // self.steps_per_record
+
+    @property
+    def records_per_block(self) -> int:
+        """Recording intervals per noise block: the largest divisor of ``records`` that keeps a
+        block at most ``BLOCK_STEPS`` steps (at least one interval)."""
+        limit = max(1, BLOCK_STEPS // self.steps_per_record)
+        return max(m for m in range(1, min(limit, self.records) + 1) if self.records % m == 0)
+
+
+class TrafficParams(NamedTuple):
+    """Car-following parameters, one entry per vehicle (the ego's entry is unused)."""
+
+    v0: jnp.ndarray
+    T: jnp.ndarray
+    a: jnp.ndarray
+    b: jnp.ndarray
+    s0: jnp.ndarray
+    delta: jnp.ndarray
+    coolness: jnp.ndarray
+    max_decel: jnp.ndarray
+    noise_std: jnp.ndarray
+    noise_correlation_s: jnp.ndarray
+
+
+class HumanParams(NamedTuple):
+    """The human-like ego driver: delayed car-following intent (scalars)."""
+
+    reaction_steps: jnp.ndarray
+    v0: jnp.ndarray
+    T: jnp.ndarray
+    a: jnp.ndarray
+    b: jnp.ndarray
+    s0: jnp.ndarray
+    delta: jnp.ndarray
+    coolness: jnp.ndarray
+
+
+class FollowerStopperParams(NamedTuple):
+    dx0_m: jnp.ndarray  # (3,)
+    decel_mps2: jnp.ndarray  # (3,)
+    tracking_time_s: jnp.ndarray
+
+
+class Params(NamedTuple):
+    """All numbers of one session; a leading axis on every leaf makes a batch."""
+
+    dt_s: jnp.ndarray
+    ring_length_m: jnp.ndarray
+    vehicle_length_m: jnp.ndarray  # (N,)
+    speed_limit_mps: jnp.ndarray
+    standstill_mps: jnp.ndarray
+    traffic: TrafficParams
+    vehicle: VehicleParams
+    human: HumanParams
+    follower_stopper: FollowerStopperParams
+
+
+def structure_of(scenario: Scenario) -> Structure:
+    t = scenario.time
+    return Structure(
+        vehicles=scenario.ring.vehicles,
+        traffic_model=scenario.traffic.model,
+        human_model=scenario.ego.human.model or scenario.traffic.model,
+        ego_driver=scenario.ego.driver,
+        follower_stopper_variant=scenario.ego.follower_stopper.variant,
+        ego_substeps=t.ego_substeps,
+        delay_slots=reaction_steps(scenario) + 1,
+        steps=t.steps,
+        steps_per_record=t.steps_per_record,
+    )
+
+
+def reaction_steps(scenario: Scenario) -> int:
+    return round(scenario.ego.human.reaction_time_s / scenario.time.dt_s)
+
+
+def params_of(scenario: Scenario) -> Params:
+    """Arrays for one session. Per-car heterogeneity is drawn from numpy's PCG64 seeded with
+    ``scenario.seed`` (stream 0); the engine's noise uses a JAX key from the same seed."""
+    n = scenario.ring.vehicles
+    tr = scenario.traffic
+    rng = np.random.default_rng([scenario.seed, 0])
+    h = tr.heterogeneity
+    spread = rng.uniform(1.0 - h, 1.0 + h, size=(3, n))
+    f32 = np.float32
+
+    def full(x):
+        return np.full(n, x, dtype=f32)
+
+    traffic = TrafficParams(
+        v0=(scenario.desired_speed_mps * spread[0]).astype(f32),
+        T=(tr.time_headway_s * spread[1]).astype(f32),
+        a=(tr.max_accel_mps2 * spread[2]).astype(f32),
+        b=full(tr.comfort_decel_mps2),
+        s0=full(tr.min_gap_m),
+        delta=full(tr.delta),
+        coolness=full(tr.coolness),
+        max_decel=full(tr.max_decel_mps2),
+        noise_std=full(tr.noise_std_mps2),
+        noise_correlation_s=full(tr.noise_correlation_s),
+    )
+    ev = scenario.ego.vehicle
+    vehicle = VehicleParams(*(f32(getattr(ev, name)) for name in VehicleParams._fields))
+    hu = scenario.ego.human
+    human = HumanParams(
+        reaction_steps=np.int32(reaction_steps(scenario)),
+        v0=f32(scenario.desired_speed_mps),
+        T=f32(hu.time_headway_s or tr.time_headway_s),
+        a=f32(hu.max_accel_mps2 or tr.max_accel_mps2),
+        b=f32(tr.comfort_decel_mps2),
+        s0=f32(tr.min_gap_m),
+        delta=f32(tr.delta),
+        coolness=f32(tr.coolness),
+    )
+    fs = scenario.ego.follower_stopper
+    follower = FollowerStopperParams(
+        dx0_m=np.asarray(fs.dx0_m, dtype=f32),
+        decel_mps2=np.asarray(fs.decel_mps2, dtype=f32),
+        tracking_time_s=f32(fs.tracking_time_s),
+    )
+    return Params(
+        dt_s=f32(scenario.time.dt_s),
+        ring_length_m=f32(scenario.ring.length_m),
+        vehicle_length_m=full(scenario.ring.vehicle_length_m),
+        speed_limit_mps=f32(scenario.ring.speed_limit_mps),
+        standstill_mps=f32(scenario.metrics.standstill_mps),
+        traffic=traffic,
+        vehicle=vehicle,
+        human=human,
+        follower_stopper=follower,
+    )
+
+
+def initial_positions(scenario: Scenario) -> np.ndarray:
+    """Front-bumper positions [m] in [0, L) at t = 0, float64. Vehicle 0 (the ego) is at the
+    origin; vehicle i follows vehicle i − 1."""
+    r = scenario.ring
+    n, length, car = r.vehicles, r.length_m, r.vehicle_length_m
+    idx = np.arange(n)
+    if scenario.initial.layout == "packed":
+        # The traffic queue bumper to bumper directly behind the ego (seed §III.1).
+        x = -idx * (car + scenario.jam_gap_m)
+    else:
+        rng = np.random.default_rng([scenario.seed, 1])
+        spacing = length / n
+        x = -idx * spacing + rng.normal(0.0, scenario.initial.perturbation_m, n) * (idx > 0)
+        # A perturbation may never create an overlap at t = 0: cap it at a quarter of the gap.
+        lim = 0.25 * (spacing - car)
+        x = np.where(idx > 0, np.clip(x, -idx * spacing - lim, -idx * spacing + lim), x)
+    return np.mod(x, length)
+
+
+def stack(trees: list) -> object:
+    """Stack equally structured parameter trees along a new leading (batch) axis."""
+    import jax
+
+    return jax.tree.map(lambda *xs: np.stack(xs), *trees)
+
+
+def check_same_structure(structures: list[Structure]) -> Structure:
+    first = structures[0]
+    for i, s in enumerate(structures[1:], start=1):
+        if s != first:
+            diff = [
+                f.name
+                for f in dataclasses.fields(s)
+                if getattr(s, f.name) != getattr(first, f.name)
+            ]
+            # Runs with another reaction delay only need a longer buffer: take the longest.
+            if set(diff) == {"delay_slots"}:
+                continue
+            raise ValueError(
+                f"batched scenarios must share {', '.join(diff)} (run {i} differs from run 0)"
+            )
+    return dataclasses.replace(first, delay_slots=max(s.delay_slots for s in structures))
+
+
+__all__ = [
+    "FollowerStopperParams",
+    "HumanParams",
+    "Params",
+    "Structure",
+    "TrafficParams",
+    "check_same_structure",
+    "initial_positions",
+    "params_of",
+    "stack",
+    "structure_of",
+]

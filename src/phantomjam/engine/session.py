@@ -1,0 +1,122 @@
+"""A session as one ``lax.scan`` over time, and a batch of sessions as one ``vmap`` of it.
+
+The scan is nested: an outer scan over traffic recording intervals and an inner scan over the
+traffic steps of one interval, so that traffic is recorded at its own rate while the ego's
+signals come back at every step. With ``record=False`` nothing but the final state comes back
+(sweeps that need only the tracked jam and collision measures).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from phantomjam.engine.params import Params, Structure
+from phantomjam.engine.state import EgoInputs, State
+from phantomjam.engine.step import EgoSignals, noise_draws, step
+
+Policy = Callable[[Structure, Params, State], tuple[EgoInputs, State]]
+
+
+class TrafficFrame(NamedTuple):
+    """Traffic snapshot at the start of a recording interval, each field (N,)."""
+
+    position_m: jnp.ndarray
+    laps: jnp.ndarray
+    speed_mps: jnp.ndarray
+    accel_mps2: jnp.ndarray
+    gap_m: jnp.ndarray
+
+
+# Each scan iteration emits one packed float32 array (one buffer write instead of one per
+# signal, which dominated the recorded run); they are unpacked into named frames after the scan.
+# Lap counts travel as float32, exact up to 2**24 laps.
+
+
+def _frame(params: Params, state: State):
+    laps = state.laps.astype(state.position_m.dtype)
+    return jnp.stack([state.position_m, laps, state.speed_mps, state.accel_mps2, state.gap_m])
+
+
+def _unpack(frames, ego):
+    traffic = TrafficFrame(*(frames[..., i, :] for i in range(len(TrafficFrame._fields))))
+    traffic = traffic._replace(laps=traffic.laps.astype(jnp.int32))
+    return traffic, EgoSignals(*(ego[..., i] for i in range(len(EgoSignals._fields))))
+
+
+def run(
+    structure: Structure,
+    params: Params,
+    state: State,
+    policy: Policy,
+    record: bool = True,
+    inputs: EgoInputs | None = None,
+):
+    """Run one session from ``state``. The ego is driven by ``policy`` or, when ``inputs`` is
+    given (arrays of length ``structure.steps``), by those pedal positions open-loop.
+
+    Returns ``(final_state, (TrafficFrame, EgoSignals))``, each field stacked over time, or
+    ``(final_state, None)`` when ``record`` is false.
+
+    Three nested scans: blocks (the noise of a block's steps is drawn at once — one
+    vectorised draw instead of one per step), recording intervals within a block (a traffic
+    frame each) and steps within an interval (ego signals each)."""
+    k = structure.steps_per_record
+    per_block = structure.records_per_block
+    n_blocks = structure.records // per_block
+
+    def one(state, xs):
+        xi, u = xs
+        if u is None:
+            u, state = policy(structure, params, state)
+        state, sig = step(structure, params, state, u, xi)
+        return state, (jnp.stack(sig) if record else None)
+
+    def interval(state, xs):
+        frame = _frame(params, state) if record else None
+        if k == 1:  # one step per frame: no inner loop
+            state, ego = one(state, jax.tree.map(lambda x: x[0], xs))
+            ego = None if ego is None else ego[None]
+        else:
+            state, ego = jax.lax.scan(one, state, xs, length=k)
+        return state, ((frame, ego) if record else None)
+
+    def block(state, xs):
+        b, u = xs
+        steps = b * (per_block * k) + jnp.arange(per_block * k)
+        xi = noise_draws(state.key, steps, structure.vehicles, state.speed_mps.dtype)
+        xi = jnp.reshape(xi, (per_block, k, structure.vehicles))
+        return jax.lax.scan(interval, state, (xi, u), length=per_block)
+
+    shaped = (
+        None
+        if inputs is None
+        else jax.tree.map(lambda x: jnp.reshape(x, (n_blocks, per_block, k)), inputs)
+    )
+    final, out = jax.lax.scan(block, state, (jnp.arange(n_blocks), shaped), length=n_blocks)
+    if not record:
+        return final, None
+    frames, ego = out
+    frames = jnp.reshape(frames, (structure.records,) + frames.shape[2:])
+    return final, _unpack(frames, jnp.reshape(ego, (structure.steps, ego.shape[-1])))
+
+
+@partial(jax.jit, static_argnums=(0, 3, 4))
+def run_jit(structure, params, state, policy, record=True, inputs=None):
+    return run(structure, params, state, policy, record, inputs)
+
+
+@partial(jax.jit, static_argnums=(0, 3, 4))
+def run_batch(structure, params, state, policy, record=True, inputs=None):
+    """``run`` over a leading batch axis of ``params``, ``state`` (and ``inputs``)."""
+    in_axes = (0, 0) if inputs is None else (0, 0, 0)
+
+    def single(p, s, *u):
+        return run(structure, p, s, policy, record, u[0] if u else None)
+
+    args = (params, state) if inputs is None else (params, state, inputs)
+    return jax.vmap(single, in_axes=in_axes)(*args)

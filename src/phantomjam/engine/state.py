@@ -1,0 +1,62 @@
+"""Engine state: plain arrays, one entry per vehicle where it has a vehicle axis."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from phantomjam import kinematics
+from phantomjam.config import Scenario
+from phantomjam.engine.params import Structure, initial_positions
+
+
+class State(NamedTuple):
+    step: jnp.ndarray  # int32, traffic steps done; time = step·dt
+    position_m: jnp.ndarray  # (N,) front bumper, wrapped to [0, L)
+    laps: jnp.ndarray  # (N,) int32, origin crossings since t = 0
+    speed_mps: jnp.ndarray  # (N,)
+    gap_m: jnp.ndarray  # (N,) bumper gap to the leader, kept in step with position_m
+    accel_mps2: jnp.ndarray  # (N,) mean acceleration over the last step
+    noise_mps2: jnp.ndarray  # (N,) Ornstein–Uhlenbeck acceleration noise of the traffic cars
+    key: jnp.ndarray  # PRNG key of the run (raw uint32 pair)
+    drive_force_n: jnp.ndarray  # ego powertrain force (lagged)
+    memory: jnp.ndarray  # (delay_slots, 4) ego driver's perceived (gap, v, v_lead, a_lead)
+    collided: jnp.ndarray  # (N,) bool: this vehicle's gap has been < 0
+    first_collision_s: jnp.ndarray  # time of the first gap < 0, or inf
+    last_standstill_s: jnp.ndarray  # last time any vehicle stood still, or −inf
+
+
+class EgoInputs(NamedTuple):
+    """What comes into the ego from outside each step: two pedal positions in [0, 1]."""
+
+    accel_pedal: jnp.ndarray
+    brake_pedal: jnp.ndarray
+
+
+def initial_state(scenario: Scenario, structure: Structure) -> State:
+    n = structure.vehicles
+    f32 = np.float32
+    pos = initial_positions(scenario).astype(f32)
+    speed = np.full(n, scenario.initial.speed_mps, dtype=f32)
+    length = f32(scenario.ring.length_m)
+    gap0 = np.asarray(kinematics.gaps(pos, np.full(n, scenario.ring.vehicle_length_m, f32), length))
+    obs = np.array([gap0[0], speed[0], speed[-1], 0.0], dtype=f32)
+    standing = bool((speed < scenario.metrics.standstill_mps).any())
+    return State(
+        step=np.int32(0),
+        position_m=pos,
+        laps=np.zeros(n, dtype=np.int32),
+        speed_mps=speed,
+        gap_m=gap0,
+        accel_mps2=np.zeros(n, dtype=f32),
+        noise_mps2=np.zeros(n, dtype=f32),
+        key=np.asarray(jax.random.key_data(jax.random.key(scenario.seed))),
+        drive_force_n=f32(0.0),
+        memory=np.tile(obs, (structure.delay_slots, 1)),
+        collided=np.zeros(n, dtype=bool),
+        first_collision_s=f32(np.inf),
+        last_standstill_s=f32(0.0 if standing else -np.inf),
+    )

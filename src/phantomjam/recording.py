@@ -1,0 +1,229 @@
+"""Recordings of a session: named signals, pandas tables and a Parquet + JSON folder.
+
+``DIR/vehicles.parquet`` long form (``time_s, vehicle, position_m, odometer_m, speed_mps,
+accel_mps2, gap_m``; vehicle 0 is the ego), ``DIR/ego.parquet`` (``time_s`` and every ego signal
+at the full traffic rate) and ``DIR/manifest.json`` (resolved config, seed, versions, summary).
+Every file is written to a temporary name and renamed, so a failed write leaves no half file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import tempfile
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from phantomjam.config import Scenario, build
+
+EGO_SIGNALS = ("speed_mps", "gap_m", "accel_pedal", "brake_pedal", "drive_force_n")
+TRAFFIC_SIGNALS = ("position_m", "odometer_m", "speed_mps", "accel_mps2", "gap_m")
+
+
+class RecordingError(ValueError):
+    """A recording folder or file is missing or corrupted; the message names the file."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Summary:
+    """Measures tracked during the run (exact at the traffic step, whatever the recording)."""
+
+    duration_s: float
+    jam_lifetime_s: float  # last time any vehicle stood still (0 if none ever did)
+    jam_solved: bool  # no vehicle stood still at the end of the session
+    collision: bool  # some gap went below 0
+    first_collision_s: float | None
+    collided_vehicles: tuple[int, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class Recording:
+    """One session: the scenario, the summary and the recorded signals as arrays.
+
+    ``traffic[name]`` has shape (traffic samples, vehicles) at ``traffic_time_s``;
+    ``ego[name]`` has shape (steps,) at ``time_s``.
+    """
+
+    scenario: Scenario
+    summary: Summary
+    time_s: np.ndarray
+    ego: dict[str, np.ndarray]
+    traffic_time_s: np.ndarray
+    traffic: dict[str, np.ndarray]
+
+    @classmethod
+    def from_engine(cls, scenario: Scenario, structure, final, out) -> Recording:
+        dt = scenario.time.dt_s
+        last = float(final.last_standstill_s)
+        first = float(final.first_collision_s)
+        summary = Summary(
+            duration_s=scenario.time.duration_s,
+            jam_lifetime_s=max(last, 0.0),
+            jam_solved=bool(last < scenario.time.duration_s - 0.5 * dt),
+            collision=bool(np.asarray(final.collided).any()),
+            first_collision_s=None if math.isinf(first) else first,
+            collided_vehicles=tuple(int(i) for i in np.flatnonzero(final.collided)),
+        )
+        if out is None:
+            empty = np.zeros(0)
+            return cls(scenario, summary, empty, {}, empty, {})
+        frames, ego = out
+        time_s = np.arange(structure.steps) * dt
+        traffic_time_s = np.arange(structure.records) * dt * structure.steps_per_record
+        length = scenario.ring.length_m
+        pos = np.asarray(frames.position_m, dtype=np.float64)
+        unwrapped = np.asarray(frames.laps, dtype=np.float64) * length + pos
+        traffic = {
+            "position_m": np.asarray(frames.position_m),
+            "odometer_m": unwrapped - unwrapped[0],
+            "speed_mps": np.asarray(frames.speed_mps),
+            "accel_mps2": np.asarray(frames.accel_mps2),
+            "gap_m": np.asarray(frames.gap_m),
+        }
+        ego_signals = {k: np.asarray(v) for k, v in ego._asdict().items()}
+        return cls(scenario, summary, time_s, ego_signals, traffic_time_s, traffic)
+
+    # ------------------------------------------------------------------ tables
+
+    def vehicles_frame(self) -> pd.DataFrame:
+        n_t, n_v = self.traffic["speed_mps"].shape
+        cols: dict[str, Any] = {
+            "time_s": np.repeat(self.traffic_time_s, n_v),
+            "vehicle": np.tile(np.arange(n_v, dtype=np.int32), n_t),
+        }
+        cols.update({k: self.traffic[k].reshape(-1) for k in TRAFFIC_SIGNALS})
+        return pd.DataFrame(cols)
+
+    def ego_frame(self) -> pd.DataFrame:
+        return pd.DataFrame({"time_s": self.time_s, **self.ego})
+
+    def to_pandas(self) -> dict[str, pd.DataFrame]:
+        """``{"vehicles": long-form traffic table, "ego": ego table}``."""
+        return {"vehicles": self.vehicles_frame(), "ego": self.ego_frame()}
+
+    # ------------------------------------------------------------------ files
+
+    def manifest(self) -> dict[str, Any]:
+        return {
+            "format": "phantomjam.recording/1",
+            "package_version": _version(),
+            "git_revision": _git_revision(),
+            "seed": self.scenario.seed,
+            "scenario": self.scenario.model_dump(mode="json"),
+            "summary": dataclasses.asdict(self.summary),
+        }
+
+    def write(self, directory: str | Path) -> Path:
+        """Write the three files into ``directory`` (created if missing)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        _atomic_parquet(self.vehicles_frame(), d / "vehicles.parquet")
+        _atomic_parquet(self.ego_frame(), d / "ego.parquet")
+        atomic_write_text(d / "manifest.json", json.dumps(self.manifest(), indent=2) + "\n")
+        return d
+
+    @classmethod
+    def read(cls, directory: str | Path) -> Recording:
+        """Read a folder written by :meth:`write`; a missing or corrupted file is named."""
+        d = Path(directory)
+        man = _read_json(d / "manifest.json")
+        try:
+            scenario = build(Scenario, man["scenario"])
+            summary = Summary(
+                **{
+                    **man["summary"],
+                    "collided_vehicles": tuple(man["summary"]["collided_vehicles"]),
+                }
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise RecordingError(f"{d / 'manifest.json'} is not a phantomjam manifest: {e}") from e
+        veh = _read_parquet(d / "vehicles.parquet", ("time_s", "vehicle", *TRAFFIC_SIGNALS))
+        ego = _read_parquet(d / "ego.parquet", ("time_s", *EGO_SIGNALS))
+        n_v = scenario.ring.vehicles
+        if len(veh) % n_v:
+            raise RecordingError(f"{d / 'vehicles.parquet'} does not hold {n_v} vehicles a sample")
+        n_t = len(veh) // n_v
+        traffic = {k: veh[k].to_numpy().reshape(n_t, n_v) for k in TRAFFIC_SIGNALS}
+        return cls(
+            scenario=scenario,
+            summary=summary,
+            time_s=ego["time_s"].to_numpy(),
+            ego={k: ego[k].to_numpy() for k in EGO_SIGNALS},
+            traffic_time_s=veh["time_s"].to_numpy()[::n_v],
+            traffic=traffic,
+        )
+
+
+# ---------------------------------------------------------------------- helpers
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    _atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+def _atomic_parquet(df: pd.DataFrame, path: Path) -> None:
+    _atomic(path, lambda tmp: pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp))
+
+
+def _atomic(path: Path, write) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise RecordingError(f"{path} is missing") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise RecordingError(f"{path} is corrupted: {e}") from None
+
+
+def _read_parquet(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
+    try:
+        df = pq.read_table(path).to_pandas()
+    except FileNotFoundError:
+        raise RecordingError(f"{path} is missing") from None
+    except (pa.ArrowException, OSError) as e:
+        raise RecordingError(f"{path} is corrupted: {e}") from None
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise RecordingError(f"{path} lacks columns {', '.join(missing)}")
+    return df
+
+
+def _version() -> str:
+    try:
+        return metadata.version("phantomjam")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _git_revision() -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
