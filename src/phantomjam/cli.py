@@ -59,10 +59,8 @@ def simulate(
         f"{scenario.seed} in {wall:.2f} s (incl. compilation)"
     )
     jam = "solved" if s.jam_solved else "not solved"
-    typer.echo(
-        f"jam lifetime {s.jam_lifetime_s:.1f} s ({jam}); "
-        f"collision: {'yes, first at %.1f s' % s.first_collision_s if s.collision else 'no'}"
-    )
+    hit = f"yes, first at {s.first_collision_s:.1f} s" if s.collision else "no"
+    typer.echo(f"jam lifetime {s.jam_lifetime_s:.1f} s ({jam}); collision: {hit}")
     typer.echo(f"recording: {out}")
     if plot:
         _plot(rec, out / "figures")
@@ -76,6 +74,52 @@ def plot(directory: Annotated[Path, typer.Argument(help="A recording folder.")])
     except RecordingError as e:
         raise _fail(str(e)) from None
     _plot(rec, directory / "figures")
+
+
+@app.command()
+def calibrate(
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("out/calibration"),
+    seeds: Annotated[int, typer.Option(help="Seeds per cell.", min=1)] = 10,
+    accel: Annotated[str, typer.Option(help="a values [m/s²]: start:stop:step.")] = "1.0:2.0:0.1",
+    headway: Annotated[str, typer.Option(help="T values [s]: start:stop:step.")] = "0.9:1.4:0.1",
+) -> None:
+    """Map jam lifetime over the traffic's a and T for a smooth and a human-like ego, plus a
+    one-at-a-time sensitivity table around the scenario (docs/calibration.md)."""
+    from phantomjam import calibration
+    from phantomjam.recording import atomic_write_text
+
+    try:
+        base = load_scenario(config, set_ or [])
+        a_vals, t_vals = _grid(accel, "--accel"), _grid(headway, "--headway")
+    except ConfigError as e:
+        raise _fail(str(e)) from None
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    df = calibration.regime_map(base, a_vals, t_vals, range(seeds))
+    atomic_write_text(out / "regime_map.csv", df.to_csv(index=False))
+    calibration.plot_map(df, out / "regime_map.png", base.time.duration_s)
+    sens = calibration.sensitivity(base, range(seeds))
+    atomic_write_text(out / "sensitivity.csv", sens.to_csv(index=False))
+    typer.echo(sens.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    runs = len(df) + int(sens["runs"].sum())
+    typer.echo(
+        f"{runs} runs in {time.perf_counter() - start:.1f} s; wrote {out}/regime_map.csv,"
+        f" regime_map.png, sensitivity.csv"
+    )
+
+
+def _grid(spec: str, name: str) -> list[float]:
+    import numpy as np
+
+    try:
+        start, stop, step = (float(x) for x in spec.split(":"))
+    except ValueError:
+        raise ConfigError(f"{name} {spec!r}: expected START:STOP:STEP, e.g. 1.0:2.0:0.1") from None
+    if step <= 0 or stop < start or start <= 0:
+        raise ConfigError(f"{name} {spec!r}: need 0 < START ≤ STOP and STEP > 0")
+    return [round(float(x), 6) for x in np.arange(start, stop + step / 2, step)]
 
 
 def _plot(rec: Recording, out: Path) -> None:

@@ -50,8 +50,8 @@ class Time(_Section):
         1,
         ge=1,
         le=1000,
-        description="Ego inner-loop steps per traffic step (pedal/vehicle loop at dt_s/ego_substeps;"
-        " 100 gives the 1 kHz of a control loader at dt_s = 0.1 s).",
+        description="Ego inner-loop steps per traffic step (pedal/vehicle loop at"
+        " dt_s/ego_substeps; 100 gives the 1 kHz of a control loader at dt_s = 0.1 s).",
     )
     record_traffic_hz: float = Field(10.0, gt=0, description="Traffic recording rate [Hz].")
 
@@ -112,7 +112,11 @@ class Traffic(_Section):
     )
     time_headway_s: float = Field(1.0, gt=0, le=10, description="T [s] (Flow's ring: 1.0 s).")
     max_accel_mps2: float = Field(
-        0.9, gt=0, le=10, description="a [m/s²]; calibrated regime, see docs/calibration.md."
+        1.4,
+        gt=0,
+        le=10,
+        description="a [m/s²]: the middle of the band where the ego decides the jam's fate"
+        " (docs/calibration.md); also the ACC value of Kesting, Treiber & Helbing (2010).",
     )
     comfort_decel_mps2: float = Field(1.5, gt=0, le=10, description="b [m/s²] (Flow: 1.5).")
     min_gap_m: float = Field(2.0, ge=0, le=20, description="s0 [m] (Flow, Treiber: 2 m).")

@@ -133,8 +133,7 @@ def params_of(scenario: Scenario) -> Params:
         noise_std=full(tr.noise_std_mps2),
         noise_correlation_s=full(tr.noise_correlation_s),
     )
-    ev = scenario.ego.vehicle
-    vehicle = VehicleParams(*(f32(getattr(ev, name)) for name in VehicleParams._fields))
+    vehicle = vehicle_params(scenario)
     hu = scenario.ego.human
     human = HumanParams(
         reaction_steps=np.int32(reaction_steps(scenario)),
@@ -163,6 +162,11 @@ def params_of(scenario: Scenario) -> Params:
         human=human,
         follower_stopper=follower,
     )
+
+
+def vehicle_params(scenario: Scenario) -> VehicleParams:
+    ev = scenario.ego.vehicle
+    return VehicleParams(*(np.float32(getattr(ev, name)) for name in VehicleParams._fields))
 
 
 def initial_positions(scenario: Scenario) -> np.ndarray:

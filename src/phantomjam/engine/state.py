@@ -10,7 +10,8 @@ import numpy as np
 
 from phantomjam import kinematics
 from phantomjam.config import Scenario
-from phantomjam.engine.params import Structure, initial_positions
+from phantomjam.engine.params import Structure, initial_positions, vehicle_params
+from phantomjam.vehicle import resistance
 
 
 class State(NamedTuple):
@@ -54,7 +55,8 @@ def initial_state(scenario: Scenario, structure: Structure) -> State:
         accel_mps2=np.zeros(n, dtype=f32),
         noise_mps2=np.zeros(n, dtype=f32),
         key=np.asarray(jax.random.key_data(jax.random.key(scenario.seed))),
-        drive_force_n=f32(0.0),
+        # Steady cruise at the initial speed: the powertrain balances the resistances.
+        drive_force_n=f32(resistance(vehicle_params(scenario), speed[0])),
         memory=np.tile(obs, (structure.delay_slots, 1)),
         collided=np.zeros(n, dtype=bool),
         first_collision_s=f32(np.inf),

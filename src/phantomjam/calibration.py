@@ -1,0 +1,180 @@
+"""The traffic regime map: jam lifetime against the traffic parameters, for a smooth ego and a
+human-like ego, from the packed start (docs/calibration.md).
+
+The seed's experiment only means something where the ego car decides the jam's fate: a
+FollowerStopper ego dissolves it, a delayed human-like ego sustains it in some runs. The map
+shows where that is; each cell is the median jam lifetime over seeds, with the share of runs
+whose jam never dissolved.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from phantomjam.config import Scenario, with_updates
+from phantomjam.simulation import summarize_batch
+from phantomjam.traffic.stability import string_stability_margin
+
+EGOS = ("follower_stopper", "human")
+
+
+def regime_map(
+    base: Scenario,
+    accel_mps2: Sequence[float],
+    headway_s: Sequence[float],
+    seeds: Sequence[int],
+    egos: Sequence[str] = EGOS,
+) -> pd.DataFrame:
+    """One row per (ego, a, T, seed): jam lifetime, solved, collision; plus the homogeneous
+    ring's string-stability margin at (a, T). Each ego kind is one batched engine call."""
+    margins = {
+        (a, t): string_stability_margin(
+            with_updates(base, **{"traffic.max_accel_mps2": a, "traffic.time_headway_s": t})
+        )
+        for a in accel_mps2
+        for t in headway_s
+    }
+    rows = []
+    for ego in egos:
+        grid = list(itertools.product(accel_mps2, headway_s, seeds))
+        scenarios = [
+            with_updates(
+                base,
+                **{
+                    "ego.driver": ego,
+                    "traffic.max_accel_mps2": a,
+                    "traffic.time_headway_s": t,
+                    "seed": s,
+                },
+            )
+            for a, t, s in grid
+        ]
+        for (a, t, s), res in zip(grid, summarize_batch(scenarios), strict=True):
+            rows.append(
+                {
+                    "ego": ego,
+                    "max_accel_mps2": a,
+                    "time_headway_s": t,
+                    "seed": s,
+                    "jam_lifetime_s": res.jam_lifetime_s,
+                    "jam_solved": res.jam_solved,
+                    "collision": res.collision,
+                    "stability_margin": margins[a, t],
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def cell_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Median lifetime, share unsolved and collisions per (ego, a, T)."""
+    g = df.groupby(["ego", "max_accel_mps2", "time_headway_s"])
+    return g.agg(
+        median_lifetime_s=("jam_lifetime_s", "median"),
+        unsolved_share=("jam_solved", lambda x: 1.0 - np.mean(x)),
+        collisions=("collision", "sum"),
+        stability_margin=("stability_margin", "first"),
+        runs=("seed", "size"),
+    ).reset_index()
+
+
+def plot_map(df: pd.DataFrame, path, duration_s: float) -> None:
+    """Heat maps of median jam lifetime per ego, annotated with the unsolved share, and the
+    linear string-stability boundary of the homogeneous ring."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = cell_summary(df)
+    egos = list(dict.fromkeys(cells["ego"]))
+    a_vals = np.sort(cells["max_accel_mps2"].unique())
+    t_vals = np.sort(cells["time_headway_s"].unique())
+    fig, axs = plt.subplots(
+        1, len(egos), figsize=(5.2 * len(egos) + 1, 4.6), constrained_layout=True, squeeze=False
+    )
+    for ax, ego in zip(axs[0], egos, strict=True):
+        c = cells[cells["ego"] == ego].pivot(index="time_headway_s", columns="max_accel_mps2")
+        life = c["median_lifetime_s"].loc[t_vals, a_vals].to_numpy()
+        unsolved = c["unsolved_share"].loc[t_vals, a_vals].to_numpy()
+        margin = c["stability_margin"].loc[t_vals, a_vals].to_numpy()
+        im = ax.imshow(
+            life,
+            origin="lower",
+            aspect="auto",
+            cmap="magma_r",
+            vmin=0,
+            vmax=duration_s,
+            extent=_extent(a_vals, t_vals),
+        )
+        for i, t in enumerate(t_vals):
+            for j, a in enumerate(a_vals):
+                ax.text(
+                    a,
+                    t,
+                    f"{unsolved[i, j]:.0%}",
+                    ha="center",
+                    va="center",
+                    fontsize=6.5,
+                    color="w" if life[i, j] > 0.5 * duration_s else "k",
+                )
+        if len(a_vals) > 1 and len(t_vals) > 1:
+            ax.contour(a_vals, t_vals, margin, levels=[0.0], colors="c", linewidths=1.5)
+        ax.set_title(f"ego: {ego.replace('_', ' ')}")
+        ax.set_xlabel("traffic max. acceleration a [m/s²]")
+        ax.set_ylabel("traffic time headway T [s]")
+    fig.colorbar(im, ax=axs[0].tolist(), label="median jam lifetime [s]")
+    fig.suptitle(
+        "jam lifetime from the packed start (text: share of runs never dissolved; "
+        "cyan: linear string-stability boundary, unstable to its left)",
+        fontsize=9,
+    )
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _extent(x, y):
+    dx = (x[1] - x[0]) / 2 if len(x) > 1 else 0.05
+    dy = (y[1] - y[0]) / 2 if len(y) > 1 else 0.05
+    return (x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy)
+
+
+SENSITIVITY = {
+    "traffic.noise_std_mps2": (0.1, 0.2, 0.3),
+    "traffic.noise_correlation_s": (0.3, 1.0, 3.0),
+    "traffic.heterogeneity": (0.0, 0.05, 0.1),
+    "ego.human.reaction_time_s": (0.6, 0.8, 1.0, 1.2),
+    "ego.follower_stopper.variant": ("seed", "stern2018"),
+    "time.dt_s": (0.025, 0.05, 0.1),
+}
+
+
+def sensitivity(base: Scenario, seeds: Sequence[int], fields=None) -> pd.DataFrame:
+    """One-at-a-time variations around ``base``: per field value and ego, the median jam
+    lifetime, the share never dissolved and the share dissolved within 75 s (the seed's
+    transient cut)."""
+    rows = []
+    for field, values in (fields or SENSITIVITY).items():
+        for value, ego in itertools.product(values, EGOS):
+            scenarios = [
+                with_updates(base, **{field: value, "ego.driver": ego, "seed": s}) for s in seeds
+            ]
+            res = summarize_batch(scenarios)
+            life = np.array([r.jam_lifetime_s for r in res])
+            solved = np.array([r.jam_solved for r in res])
+            rows.append(
+                {
+                    "field": field,
+                    "value": value,
+                    "ego": ego,
+                    "median_lifetime_s": float(np.median(life)),
+                    "unsolved_share": float(1 - solved.mean()),
+                    "solved_within_75s_share": float(np.mean(solved & (life <= 75.0))),
+                    "collisions": int(sum(r.collision for r in res)),
+                    "runs": len(res),
+                }
+            )
+    return pd.DataFrame(rows)
