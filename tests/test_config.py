@@ -15,8 +15,9 @@ def test_defaults_are_the_seed_ring():
 
 
 def test_dotted_overrides_and_seed():
-    s = load_scenario(overrides=["ring.length_m=230", "ring.vehicles=22", "traffic.model=idm"],
-                      seed=7)
+    s = load_scenario(
+        overrides=["ring.length_m=230", "ring.vehicles=22", "traffic.model=idm"], seed=7
+    )
     assert (s.ring.length_m, s.ring.vehicles, s.traffic.model, s.seed) == (230, 22, "idm", 7)
 
 

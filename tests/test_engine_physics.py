@@ -52,7 +52,9 @@ def test_approaching_a_stopped_car_stops_at_about_s0(model):
 
 def test_ego_approaching_the_packed_queue_does_not_collide():
     """The seed's start: the ego drives round the empty ring into the back of the queue."""
-    recs = simulate_batch([load_scenario(seed=s, overrides=["time.duration_s=60"]) for s in range(4)])
+    recs = simulate_batch(
+        [load_scenario(seed=s, overrides=["time.duration_s=60"]) for s in range(4)]
+    )
     for r in recs:
         assert not r.summary.collision
         assert r.ego["gap_m"].min() > 0.3
@@ -61,12 +63,19 @@ def test_ego_approaching_the_packed_queue_does_not_collide():
 def test_sugiyama_uniform_ring_forms_a_jam_by_itself():
     """Sugiyama et al. (2008): 22 cars on 230 m, evenly spaced and moving at the equilibrium
     speed; small noise grows into a stop-and-go wave (human-like ego, default traffic)."""
-    base = load_scenario(overrides=["ring.length_m=230", "ring.vehicles=22",
-                                    "initial.layout='uniform'", "time.duration_s=300"])
+    base = load_scenario(
+        overrides=[
+            "ring.length_m=230",
+            "ring.vehicles=22",
+            "initial.layout='uniform'",
+            "time.duration_s=300",
+        ]
+    )
     assert string_stability_margin(base) < 0  # the homogeneous flow is string-unstable
     _, v_e = equilibrium(base)
-    recs = simulate_batch([with_updates(base, **{"initial.speed_mps": v_e, "seed": s})
-                           for s in range(4)])
+    recs = simulate_batch(
+        [with_updates(base, **{"initial.speed_mps": v_e, "seed": s}) for s in range(4)]
+    )
     for r in recs:
         t, v = r.traffic_time_s, r.traffic["speed_mps"]
         assert not (v[t < 30] < 0.1).any()  # no one stands at first …
@@ -80,8 +89,10 @@ def test_regime_smooth_ego_dissolves_human_ego_sustains():
     end of some sessions (the seed's automated vs manual contrast)."""
     base = load_scenario()
     seeds = range(10)
-    smooth = simulate_batch([with_updates(base, **{"ego.driver": "follower_stopper", "seed": s})
-                             for s in seeds], record=False)
+    smooth = simulate_batch(
+        [with_updates(base, **{"ego.driver": "follower_stopper", "seed": s}) for s in seeds],
+        record=False,
+    )
     human = simulate_batch([with_updates(base, seed=s) for s in seeds], record=False)
     assert all(r.summary.jam_solved and r.summary.jam_lifetime_s <= 75 for r in smooth)
     unsolved = sum(not r.summary.jam_solved for r in human)

@@ -21,8 +21,15 @@ def test_named_signals_and_pandas(rec):
     assert rec.ego["accel_pedal"].shape == (200,)
     tables = rec.to_pandas()
     v = tables["vehicles"]
-    assert list(v.columns) == ["time_s", "vehicle", "position_m", "odometer_m", "speed_mps",
-                               "accel_mps2", "gap_m"]
+    assert list(v.columns) == [
+        "time_s",
+        "vehicle",
+        "position_m",
+        "odometer_m",
+        "speed_mps",
+        "accel_mps2",
+        "gap_m",
+    ]
     assert len(v) == 200 * 21 and v["vehicle"].max() == 20
     assert set(tables["ego"].columns) >= {"time_s", "accel_pedal", "brake_pedal", "speed_mps"}
     assert (v.loc[v.time_s == 0, "odometer_m"] == 0).all()
@@ -75,12 +82,13 @@ def test_failed_write_leaves_nothing_half_written(rec, tmp_path, monkeypatch):
 
 def test_cli_simulate_and_plot(tmp_path):
     out = tmp_path / "sim"
-    r = CliRunner().invoke(app, ["simulate", "--set", "time.duration_s=30", "--seed", "1",
-                                 "--out", str(out), "--no-plot"])
+    r = CliRunner().invoke(
+        app,
+        ["simulate", "--set", "time.duration_s=30", "--seed", "1", "--out", str(out), "--no-plot"],
+    )
     assert r.exit_code == 0, r.output
     assert "jam lifetime" in r.output
-    assert {p.name for p in out.iterdir()} == {"vehicles.parquet", "ego.parquet",
-                                               "manifest.json"}
+    assert {p.name for p in out.iterdir()} == {"vehicles.parquet", "ego.parquet", "manifest.json"}
     r = CliRunner().invoke(app, ["plot", str(out)])
     assert r.exit_code == 0, r.output
     for name in ("space_time.png", "ego.png"):

@@ -40,6 +40,7 @@ def of_leader(x):
 def gaps(pos, lengths, length):
     """Bumper-to-bumper gap of every vehicle to its leader [m]: leader's rear minus own front,
     with wrap-around, in [−length_leader, L − length_leader). Negative = overlap (a collision)."""
-    # A lone car on the ring follows itself, one full lap ahead.
-    d = jnp.mod(of_leader(pos) - pos, length) if pos.shape[-1] > 1 else jnp.full_like(pos, length)
-    return d - of_leader(lengths)
+    if pos.shape[-1] == 1:  # a lone car follows itself, one full lap ahead
+        return jnp.full_like(pos, length) - lengths
+    d = of_leader(pos) - pos  # in (−L, L) as both positions are in [0, L): one wrap at most
+    return jnp.where(d < 0.0, d + length, d) - of_leader(lengths)

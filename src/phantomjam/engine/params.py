@@ -4,6 +4,7 @@ and a small static :class:`Structure` (shapes and model choices, the only compil
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -52,8 +53,10 @@ class TrafficParams(NamedTuple):
     delta: jnp.ndarray
     coolness: jnp.ndarray
     max_decel: jnp.ndarray
-    noise_std: jnp.ndarray
-    noise_correlation_s: jnp.ndarray
+    # Ornstein–Uhlenbeck acceleration noise, exact over one step dt (Gillespie 1996):
+    # n ← decay·n + innovation·ξ, decay = exp(−dt/τ), innovation = σ·√(1 − decay²).
+    noise_decay: jnp.ndarray
+    noise_innovation_mps2: jnp.ndarray
 
 
 class HumanParams(NamedTuple):
@@ -117,6 +120,7 @@ def params_of(scenario: Scenario) -> Params:
     h = tr.heterogeneity
     spread = rng.uniform(1.0 - h, 1.0 + h, size=(3, n))
     f32 = np.float32
+    decay = math.exp(-scenario.time.dt_s / tr.noise_correlation_s)
 
     def full(x):
         return np.full(n, x, dtype=f32)
@@ -130,8 +134,8 @@ def params_of(scenario: Scenario) -> Params:
         delta=full(tr.delta),
         coolness=full(tr.coolness),
         max_decel=full(tr.max_decel_mps2),
-        noise_std=full(tr.noise_std_mps2),
-        noise_correlation_s=full(tr.noise_correlation_s),
+        noise_decay=full(decay),
+        noise_innovation_mps2=full(tr.noise_std_mps2 * math.sqrt(1.0 - decay**2)),
     )
     vehicle = vehicle_params(scenario)
     hu = scenario.ego.human

@@ -51,9 +51,8 @@ def traffic_accel(structure: Structure, params: Params, state: State, gap, xi):
     a_model = accel(
         structure.traffic_model, gap, v, vl, al, p.v0, p.T, p.a, p.b, p.s0, p.delta, p.coolness
     )
-    # Ornstein–Uhlenbeck noise, exact update: stationary std σ, correlation time τ.
-    phi = jnp.exp(-params.dt_s / p.noise_correlation_s)
-    noise = phi * state.noise_mps2 + p.noise_std * jnp.sqrt(1.0 - phi**2) * xi
+    # Ornstein–Uhlenbeck noise, exact update (stationary std σ, correlation time τ).
+    noise = p.noise_decay * state.noise_mps2 + p.noise_innovation_mps2 * xi
     return jnp.maximum(a_model + noise, -p.max_decel), noise
 
 

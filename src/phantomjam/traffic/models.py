@@ -28,11 +28,12 @@ def desired_gap(v, vl, T, a, b, s0):
 def free_accel(v, v0, a, b, delta):
     """IIDM free-road acceleration: a[1 − (v/v0)^δ] for v ≤ v0, else −b[1 − (v0/v)^(aδ/b)].
 
-    Both powers share one logarithm, ln(v/v0) (the kernel's most expensive operation)."""
+    Both branches are a power of v/v0, so one logarithm and one exponential serve both
+    (transcendentals are the kernel's most expensive operations)."""
     log_ratio = jnp.log(jnp.maximum(v, _TINY) / v0)
-    below = a * (1.0 - jnp.exp(delta * log_ratio))
-    above = -b * (1.0 - jnp.exp(-(a * delta / b) * log_ratio))
-    return jnp.where(v <= v0, below, above)
+    below = v <= v0
+    power = jnp.exp(jnp.where(below, delta, -a * delta / b) * log_ratio)
+    return jnp.where(below, a, -b) * (1.0 - power)
 
 
 def idm(s, v, vl, v0, T, a, b, s0, delta):

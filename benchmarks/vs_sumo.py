@@ -1,0 +1,105 @@
+"""Engine speed: one 480 s session, a batch of sessions, and the same ring in SUMO.
+
+    python benchmarks/vs_sumo.py [--batch 1024] [--repeats 3]
+
+Prints vehicle-steps per second (one vehicle advanced by one 0.1 s traffic step) and ends with
+one line ``single_s=… batch_vsteps_per_s=… sumo_vsteps_per_s=… batch_ratio=…``. Compile time is
+reported separately; timings are the best of ``--repeats`` warm runs. The SUMO ring (IDM, 0.1 s
+step, no noise) is :mod:`sumo_ring`; phantomjam runs its default scenario (ACC traffic with
+noise, human-like ego through pedals and car dynamics), i.e. more work per vehicle-step.
+Not part of the test suite: timings never gate a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+import phantomjam  # noqa: E402
+from phantomjam import load_scenario, simulate, simulate_batch, with_updates  # noqa: E402
+
+
+def best(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, default=1024, help="sessions in the batch")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-sumo", action="store_true", help="skip SUMO")
+    args = ap.parse_args()
+
+    sc = load_scenario()
+    n, steps = sc.ring.vehicles, sc.time.steps
+    print(f"phantomjam {phantomjam.__version__}, jax {jax.__version__}, devices {jax.devices()}")
+    print(
+        f"scenario: {n} vehicles, {sc.time.duration_s:g} s at dt {sc.time.dt_s} s "
+        f"= {steps} steps, traffic model {sc.traffic.model}, ego {sc.ego.driver}"
+    )
+
+    t = time.perf_counter()
+    simulate(sc)
+    compile_single = time.perf_counter() - t
+    single = best(lambda: simulate(sc), args.repeats)
+    single_norec = best(lambda: simulate(sc, record=False), args.repeats)
+    print(
+        f"single session: compile+first run {compile_single:.2f} s; warm {single:.4f} s with "
+        f"recording ({n * steps / single:.3g} vsteps/s), {single_norec:.4f} s without"
+    )
+
+    batch = [with_updates(sc, seed=i) for i in range(args.batch)]
+    t = time.perf_counter()
+    simulate_batch(batch, record=False)
+    compile_batch = time.perf_counter() - t
+    batch_s = best(lambda: simulate_batch(batch, record=False), args.repeats)
+    batch_rate = args.batch * n * steps / batch_s
+    print(
+        f"batch of {args.batch}: compile+first run {compile_batch:.2f} s; warm {batch_s:.3f} s "
+        f"= {batch_rate:.3g} vsteps/s"
+    )
+
+    sumo_rate = float("nan")
+    if not args.no_sumo:
+        from sumo_ring import run_sumo_ring
+
+        r = run_sumo_ring(
+            n_vehicles=n,
+            length_m=sc.ring.length_m,
+            vehicle_length_m=sc.ring.vehicle_length_m,
+            duration_s=sc.time.duration_s,
+            step_s=sc.time.dt_s,
+            v0_mps=sc.desired_speed_mps,
+            time_headway_s=sc.traffic.time_headway_s,
+            accel_mps2=sc.traffic.max_accel_mps2,
+            decel_mps2=sc.traffic.comfort_decel_mps2,
+            min_gap_m=sc.traffic.min_gap_m,
+            delta=sc.traffic.delta,
+        )
+        for _ in range(args.repeats - 1):
+            r2 = run_sumo_ring(n_vehicles=n, length_m=sc.ring.length_m)
+            r = max(r, r2, key=lambda x: x["vsteps_per_s"])
+        sumo_rate = r["vsteps_per_s"]
+        print(
+            f"SUMO (libsumo, IDM, {sc.time.dt_s} s): {r['wall_s']:.3f} s = {sumo_rate:.3g} "
+            f"vsteps/s; single-session ratio {n * steps / single / sumo_rate:.2f}"
+        )
+    print(
+        f"single_s={single:.4f} batch_vsteps_per_s={batch_rate:.4g} "
+        f"sumo_vsteps_per_s={sumo_rate:.4g} batch_ratio={batch_rate / sumo_rate:.1f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
