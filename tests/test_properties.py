@@ -90,7 +90,11 @@ def test_batched_run_equals_runs_one_by_one(scs):
         r1 = simulate(sc)
         assert rb.summary.collision == r1.summary.collision
         assert abs(rb.summary.jam_lifetime_s - r1.summary.jam_lifetime_s) <= 0.5
-        for k in r1.traffic:
+        length = sc.ring.length_m
+        # positions are wrapped: a car at the origin may read 0 in one run and L − ε in the other
+        wrapped = np.mod(rb.traffic["position_m"] - r1.traffic["position_m"] + length / 2, length)
+        np.testing.assert_allclose(wrapped - length / 2, 0.0, atol=1e-3)
+        for k in ("odometer_m", "speed_mps", "accel_mps2", "gap_m"):
             np.testing.assert_allclose(rb.traffic[k], r1.traffic[k], rtol=1e-4, atol=1e-3)
         for k in r1.ego:
             np.testing.assert_allclose(rb.ego[k], r1.ego[k], rtol=1e-4, atol=1e-2)

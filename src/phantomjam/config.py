@@ -261,12 +261,50 @@ class Scenario(_Section):
 # --------------------------------------------------------------------------- loading
 
 
-def _format_error(err: ValidationError) -> str:
+def _field(model: type[BaseModel], loc: tuple) -> tuple[type[BaseModel] | None, Any]:
+    """The model class holding the field at ``loc`` and the field's info (None if unknown)."""
+    info = None
+    for i, part in enumerate(loc):
+        fields = model.model_fields
+        if part not in fields:
+            return (model if i == len(loc) - 1 else None), None
+        info = fields[part]
+        nested = info.annotation
+        if isinstance(nested, type) and issubclass(nested, BaseModel) and i < len(loc) - 1:
+            model = nested
+        elif i < len(loc) - 1:
+            return None, info
+    return model, info
+
+
+def _allowed(model: type[BaseModel] | None, info: Any, name: str) -> str:
+    """'allowed: …' for a field: its bounds, its choices, or its section's keys."""
+    if info is None:
+        return f"allowed keys: {', '.join(model.model_fields)}" if model is not None else ""
+    lo = hi = None
+    for m in info.metadata:
+        for attr, sym in (("gt", "<"), ("ge", "≤")):
+            if getattr(m, attr, None) is not None:
+                lo = f"{getattr(m, attr)} {sym} "
+        for attr, sym in (("lt", "<"), ("le", "≤")):
+            if getattr(m, attr, None) is not None:
+                hi = f" {sym} {getattr(m, attr)}"
+    if lo or hi:
+        return f"allowed: {lo or ''}{name}{hi or ''}"
+    return ""
+
+
+def _format_error(err: ValidationError, root: type[BaseModel]) -> str:
     lines = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"])
+        loc = tuple(str(p) for p in e["loc"])
+        name = ".".join(loc)
         msg = e["msg"].removeprefix("Value error, ")
-        lines.append(f"{loc}: {msg}" if loc else msg)
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        hint = _allowed(*_field(root, loc), name) if loc else ""
+        text = f"{name}: {msg}" if name else msg
+        lines.append(f"{text} ({hint})" if hint and hint not in msg else text)
     return "invalid config: " + "; ".join(lines)
 
 
@@ -317,7 +355,7 @@ def build(model: type[BaseModel], data: dict[str, Any]) -> Any:
     try:
         return model.model_validate(data)
     except ValidationError as e:
-        raise ConfigError(_format_error(e)) from None
+        raise ConfigError(_format_error(e, model)) from None
 
 
 def load_scenario(
