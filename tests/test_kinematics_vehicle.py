@@ -100,3 +100,18 @@ def test_pedal_inverse_model_reproduces_the_wish(wish, v):
     reachable = 0.0 < f(acc_pedal) < 1.0 or 0.0 < f(brake) < 1.0
     if reachable and f(v) > 0:
         assert f(a) == pytest.approx(wish, abs=2e-4)
+
+
+def test_step_responses_through_the_engine():
+    """Coasting from 7 m/s (both pedals released): after 1 s the powertrain lag (τ = 0.2 s) has
+    settled to engine braking, so the deceleration is (k_eb·v + C_rr·m·g + ½ρC_dA·v²)/m at the
+    current v, e.g. (100·6.4 + 176.58 + 0.42·6.4²)/1500 = 0.556 m/s² at 6.4 m/s; and full brake
+    stops the car in ≈ 7/9.3 s."""
+    from phantomjam.vehicle.step_response import brake_steps
+
+    recs = brake_steps(duration_s=10.0)
+    v = recs[0.0].ego["speed_mps"]
+    expected = (100 * v[10] + 176.58 + 0.42 * v[10] ** 2) / 1500
+    assert (v[10] - v[11]) / 0.1 == pytest.approx(expected, abs=0.01)
+    stop = recs[1.0].time_s[np.argmax(recs[1.0].ego["speed_mps"] <= 0)]
+    assert 0.7 <= stop <= 0.9

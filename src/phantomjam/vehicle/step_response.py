@@ -14,8 +14,15 @@ BRAKE_STEPS = (0.0, 0.05, 0.1, 0.3, 1.0)
 
 def _lone_car(base: Scenario | None, duration_s: float, speed_mps: float) -> Scenario:
     base = base or load_scenario()
-    return with_updates(base, **{"ring.vehicles": 1, "time.duration_s": duration_s,
-                                 "initial.speed_mps": speed_mps, "ring.length_m": 10_000.0})
+    return with_updates(
+        base,
+        **{
+            "ring.vehicles": 1,
+            "time.duration_s": duration_s,
+            "initial.speed_mps": speed_mps,
+            "ring.length_m": 10_000.0,
+        },
+    )
 
 
 def accelerator_steps(base: Scenario | None = None, duration_s: float = 30.0):
@@ -50,17 +57,31 @@ def summary_table(base: Scenario | None = None) -> pd.DataFrame:
     for level, rec in accelerator_steps(base).items():
         t, v = rec.time_s, rec.ego["speed_mps"]
         reach = t[np.argmax(v >= 7.0)] if (v >= 7.0).any() else np.nan
-        rows.append({"input": f"accelerator {level:g}", "v_2s_mps": v[20], "v_5s_mps": v[50],
-                     "v_10s_mps": v[100], "time_to_7mps_s": reach,
-                     "accel_at_1s_mps2": (v[11] - v[10]) / rec.scenario.time.dt_s})
+        rows.append(
+            {
+                "input": f"accelerator {level:g}",
+                "v_2s_mps": v[20],
+                "v_5s_mps": v[50],
+                "v_10s_mps": v[100],
+                "time_to_7mps_s": reach,
+                "accel_at_1s_mps2": (v[11] - v[10]) / rec.scenario.time.dt_s,
+            }
+        )
     for level, rec in brake_steps(base).items():
         t, v = rec.time_s, rec.ego["speed_mps"]
         stop = t[np.argmax(v <= 0.0)] if (v <= 0.0).any() else np.nan
         dist = rec.traffic["odometer_m"][:, 0][-1]
-        rows.append({"input": f"brake {level:g} (from 7 m/s)", "v_2s_mps": v[20],
-                     "v_5s_mps": v[50], "v_10s_mps": v[100], "time_to_stop_s": stop,
-                     "distance_30s_m": dist,
-                     "decel_at_1s_mps2": (v[10] - v[11]) / rec.scenario.time.dt_s})
+        rows.append(
+            {
+                "input": f"brake {level:g} (from 7 m/s)",
+                "v_2s_mps": v[20],
+                "v_5s_mps": v[50],
+                "v_10s_mps": v[100],
+                "time_to_stop_s": stop,
+                "distance_30s_m": dist,
+                "decel_at_1s_mps2": (v[10] - v[11]) / rec.scenario.time.dt_s,
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -74,13 +95,13 @@ def plot(path, base: Scenario | None = None) -> None:
     for level, rec in accelerator_steps(base).items():
         axs[0].plot(rec.time_s, rec.ego["speed_mps"], label=f"S_acc = {level:g}")
     axs[0].axhline(7.0, color="grey", ls=":", lw=0.8)
-    axs[0].set(xlabel="time [s]", ylabel="speed [m/s]", title="accelerator step from rest",
-               ylim=(0, 25))
+    axs[0].set(
+        xlabel="time [s]", ylabel="speed [m/s]", title="accelerator step from rest", ylim=(0, 25)
+    )
     for level, rec in brake_steps(base).items():
         label = "coasting (both released)" if level == 0 else f"S_brake = {level:g}"
         axs[1].plot(rec.time_s, rec.ego["speed_mps"], label=label)
-    axs[1].set(xlabel="time [s]", ylabel="speed [m/s]", title="brake step from 7 m/s",
-               xlim=(0, 15))
+    axs[1].set(xlabel="time [s]", ylabel="speed [m/s]", title="brake step from 7 m/s", xlim=(0, 15))
     for ax in axs:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
