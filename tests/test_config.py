@@ -30,9 +30,9 @@ def test_parse_value_reads_toml_scalars():
     ("override", "words"),
     [
         ("ring.vehicles=100", ["ring.vehicles", "allowed: ring.vehicles ≤ 40"]),
-        ("time.dt_s=0", ["time.dt_s", "greater than 0"]),
+        ("time.dt_s=0", ["time.dt_s", "allowed: 0 < time.dt_s ≤ 1.0"]),
         ("ring.length_m=-5", ["ring.length_m", "greater than 0"]),
-        ("ring.lenght_m=5", ["ring.lenght_m", "not permitted"]),
+        ("ring.lenght_m=5", ["ring.lenght_m: unknown key", "allowed keys: length_m, vehicles"]),
         ("traffic.model=gipps", ["traffic.model", "'idm', 'iidm' or 'acc'"]),
         ("time.duration_s=10.05", ["time.duration_s", "whole number"]),
         ("traffic.coolness=2", ["traffic.coolness", "less than or equal to 1"]),

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from phantomjam import kinematics, load_scenario, simulate, simulate_batch, with_updates
-from phantomjam.traffic.models import accel
+from phantomjam.traffic.models import CarFollowing, accel
 from phantomjam.traffic.stability import equilibrium, string_stability_margin
 
 QUIET = [
@@ -38,11 +38,11 @@ def test_approaching_a_stopped_car_stops_at_about_s0(model):
     it. In continuous time the IDM family creeps up to s0 from above; with the ballistic update
     at dt = 0.1 s the last step's exact stop lands about 0.1 m short of it (IDM 1.89 m, ACC
     1.87 m here)."""
-    p = dict(v0=7.0, T=1.0, a=1.4, b=1.5, s0=2.0, delta=4.0, c=0.99)
+    p = CarFollowing(v0=7.0, T=1.0, a=1.4, b=1.5, s0=2.0, delta=4.0, coolness=0.99)
     gap, v = jnp.float32(60.0), jnp.float32(7.0)
     min_gap = float(gap)
     for _ in range(1200):
-        a = jnp.maximum(accel(model, gap, v, 0.0, 0.0, **p), -9.0)
+        a = jnp.maximum(accel(model, gap, v, 0.0, 0.0, p), -9.0)
         dx, v, _ = kinematics.ballistic(v, a, 0.1)
         gap = gap - dx
         min_gap = min(min_gap, float(gap))

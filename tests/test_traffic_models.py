@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import pytest
 
 from phantomjam.traffic import acc, cah, free_accel, idm, iidm
-from phantomjam.traffic.models import accel, desired_gap
+from phantomjam.traffic.models import CarFollowing, accel, desired_gap
 
 P = dict(v0=30.0, T=1.5, a=1.0, b=1.5, s0=2.0, delta=4.0)
 
@@ -95,9 +95,12 @@ def test_acc_with_zero_coolness_is_iidm():
 
 
 def test_accel_dispatch_and_unknown_model():
-    assert close(accel("idm", 20.0, 10.0, 8.0, 0.0, c=0.99, **P), -0.595534)
+    cf = CarFollowing(**P, coolness=0.99)
+    assert close(accel("idm", 20.0, 10.0, 8.0, 0.0, cf), -0.595534)
+    assert close(accel("iidm", 20.0, 10.0, 8.0, 0.0, cf), -0.583189)
+    assert close(accel("acc", 20.0, 10.0, 8.0, 0.5, cf), -0.464202)
     with pytest.raises(ValueError, match="allowed: idm, iidm, acc"):
-        accel("gipps", 20.0, 10.0, 8.0, 0.0, c=0.99, **P)
+        accel("gipps", 20.0, 10.0, 8.0, 0.0, cf)
 
 
 def test_negative_gap_brakes_hard_and_finite():

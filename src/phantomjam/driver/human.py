@@ -22,11 +22,8 @@ def human_policy(structure, params, state):
     memory = state.memory.at[state.step % slots].set(obs)
     # Before t = T_r the driver recalls the start (the memory was filled with it).
     seen = memory[(state.step - params.human.reaction_steps) % slots]
-    h = params.human
     gap, v, vl, al = seen[0], seen[1], seen[2], seen[3]
-    wish = accel(
-        structure.human_model, gap, v, vl, al, h.v0, h.T, h.a, h.b, h.s0, h.delta, h.coolness
-    )
+    wish = accel(structure.human_model, gap, v, vl, al, params.human.car_following)
     wish = jnp.maximum(wish, -params.vehicle.max_brake_decel_mps2)
     accel_pedal, brake_pedal = pedals_for_accel(params.vehicle, wish, state.speed_mps[0])
     return EgoInputs(accel_pedal, brake_pedal), state._replace(memory=memory)

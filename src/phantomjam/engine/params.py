@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from phantomjam.config import Scenario
+from phantomjam.traffic.models import CarFollowing
 from phantomjam.vehicle import VehicleParams
 
 BLOCK_STEPS = 64  # steps whose noise is drawn at once (a speed choice, not a model one)
@@ -43,15 +44,9 @@ class Structure:
 
 
 class TrafficParams(NamedTuple):
-    """Car-following parameters, one entry per vehicle (the ego's entry is unused)."""
+    """The traffic cars, one entry per vehicle (the ego's entry is unused)."""
 
-    v0: jnp.ndarray
-    T: jnp.ndarray
-    a: jnp.ndarray
-    b: jnp.ndarray
-    s0: jnp.ndarray
-    delta: jnp.ndarray
-    coolness: jnp.ndarray
+    car_following: CarFollowing
     max_decel: jnp.ndarray
     # Ornstein–Uhlenbeck acceleration noise, exact over one step dt (Gillespie 1996):
     # n ← decay·n + innovation·ξ, decay = exp(−dt/τ), innovation = σ·√(1 − decay²).
@@ -63,13 +58,7 @@ class HumanParams(NamedTuple):
     """The human-like ego driver: delayed car-following intent (scalars)."""
 
     reaction_steps: jnp.ndarray
-    v0: jnp.ndarray
-    T: jnp.ndarray
-    a: jnp.ndarray
-    b: jnp.ndarray
-    s0: jnp.ndarray
-    delta: jnp.ndarray
-    coolness: jnp.ndarray
+    car_following: CarFollowing
 
 
 class FollowerStopperParams(NamedTuple):
@@ -126,13 +115,15 @@ def params_of(scenario: Scenario) -> Params:
         return np.full(n, x, dtype=f32)
 
     traffic = TrafficParams(
-        v0=(scenario.desired_speed_mps * spread[0]).astype(f32),
-        T=(tr.time_headway_s * spread[1]).astype(f32),
-        a=(tr.max_accel_mps2 * spread[2]).astype(f32),
-        b=full(tr.comfort_decel_mps2),
-        s0=full(tr.min_gap_m),
-        delta=full(tr.delta),
-        coolness=full(tr.coolness),
+        car_following=CarFollowing(
+            v0=(scenario.desired_speed_mps * spread[0]).astype(f32),
+            T=(tr.time_headway_s * spread[1]).astype(f32),
+            a=(tr.max_accel_mps2 * spread[2]).astype(f32),
+            b=full(tr.comfort_decel_mps2),
+            s0=full(tr.min_gap_m),
+            delta=full(tr.delta),
+            coolness=full(tr.coolness),
+        ),
         max_decel=full(tr.max_decel_mps2),
         noise_decay=full(decay),
         noise_innovation_mps2=full(tr.noise_std_mps2 * math.sqrt(1.0 - decay**2)),
@@ -141,13 +132,15 @@ def params_of(scenario: Scenario) -> Params:
     hu = scenario.ego.human
     human = HumanParams(
         reaction_steps=np.int32(reaction_steps(scenario)),
-        v0=f32(scenario.desired_speed_mps),
-        T=f32(hu.time_headway_s or tr.time_headway_s),
-        a=f32(hu.max_accel_mps2 or tr.max_accel_mps2),
-        b=f32(tr.comfort_decel_mps2),
-        s0=f32(tr.min_gap_m),
-        delta=f32(tr.delta),
-        coolness=f32(tr.coolness),
+        car_following=CarFollowing(
+            v0=f32(scenario.desired_speed_mps),
+            T=f32(hu.time_headway_s or tr.time_headway_s),
+            a=f32(hu.max_accel_mps2 or tr.max_accel_mps2),
+            b=f32(tr.comfort_decel_mps2),
+            s0=f32(tr.min_gap_m),
+            delta=f32(tr.delta),
+            coolness=f32(tr.coolness),
+        ),
     )
     fs = scenario.ego.follower_stopper
     follower = FollowerStopperParams(

@@ -48,9 +48,7 @@ def traffic_accel(structure: Structure, params: Params, state: State, gap, xi):
     v = state.speed_mps
     vl = kinematics.of_leader(v)
     al = kinematics.of_leader(state.accel_mps2)
-    a_model = accel(
-        structure.traffic_model, gap, v, vl, al, p.v0, p.T, p.a, p.b, p.s0, p.delta, p.coolness
-    )
+    a_model = accel(structure.traffic_model, gap, v, vl, al, p.car_following)
     # Ornstein–Uhlenbeck noise, exact update (stationary std σ, correlation time τ).
     noise = p.noise_decay * state.noise_mps2 + p.noise_innovation_mps2 * xi
     return jnp.maximum(a_model + noise, -p.max_decel), noise

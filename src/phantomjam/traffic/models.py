@@ -12,6 +12,8 @@ gap [m], ``delta`` free-road exponent, ``c`` coolness.
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import jax.numpy as jnp
 
 # Gaps are floored here before dividing: a negative gap (a recorded collision) still yields a
@@ -83,14 +85,26 @@ def acc(s, v, vl, al, v0, T, a, b, s0, delta, c):
     return jnp.where(a_iidm >= a_cah, a_iidm, blended)
 
 
-def accel(model: str, s, v, vl, al, v0, T, a, b, s0, delta, c):
+class CarFollowing(NamedTuple):
+    """Parameters of the IDM family (arrays or floats; per car or per driver)."""
+
+    v0: Any  # desired speed [m/s]
+    T: Any  # time headway [s]
+    a: Any  # maximum acceleration [m/s²]
+    b: Any  # comfortable deceleration [m/s²]
+    s0: Any  # minimum gap [m]
+    delta: Any  # free-road exponent [-]
+    coolness: Any  # ACC coolness c [-] (unused by IDM and IIDM)
+
+
+def accel(model: str, s, v, vl, al, p: CarFollowing):
     """Acceleration of the named model (``model`` is static: 'idm', 'iidm' or 'acc')."""
     if model == "idm":
-        return idm(s, v, vl, v0, T, a, b, s0, delta)
+        return idm(s, v, vl, p.v0, p.T, p.a, p.b, p.s0, p.delta)
     if model == "iidm":
-        return iidm(s, v, vl, v0, T, a, b, s0, delta)
+        return iidm(s, v, vl, p.v0, p.T, p.a, p.b, p.s0, p.delta)
     if model == "acc":
-        return acc(s, v, vl, al, v0, T, a, b, s0, delta, c)
+        return acc(s, v, vl, al, p.v0, p.T, p.a, p.b, p.s0, p.delta, p.coolness)
     raise ValueError(f"traffic model {model!r} unknown (allowed: {', '.join(MODELS)})")
 
 
