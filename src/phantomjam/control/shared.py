@@ -1,0 +1,169 @@
+"""The haptic shared controller of the seed (§II.1, App. A; MODEL.md §4) as one pure step at the
+pedal rate — what a real rig calls at 1 kHz and the live mode each frame; no simulator import.
+
+Per call: FollowerStopper v_cmd (eq. 1–2) → switching logic (eq. 3) → two PIDs (Table 1) →
+ideal pedal positions → the force each control-loaded pedal applies in the chosen condition.
+
+Sign convention: e = v_cmd − v [m/s]. The accelerator PID acts on e when e > 0; the brake PID
+acts on the speed excess −e when e < −0.25 m/s, so that more excess means more brake; between
+them both PIDs receive 0 and both pedals are released (engine braking). As in the seed's Simulink
+switch, the inactive PID still runs, on an input of 0. Gains are the seed's, literally: the brake
+PID's Ki = −0.04 makes its integral term *reduce* the brake as a speed excess persists.
+
+Pedal forces are reactions at the pad, positive pushing the pedal up (see phantomjam.pedal):
+
+* manual: F0 + K·θ + b·θ̇ on both pedals;
+* haptic (accelerator only): the stiffness becomes K + K_h·(θ − θ_ideal), K_h = 300 N/rad² when
+  θ > θ_ideal (release: stiffer) and 30 N/rad² when θ < θ_ideal (press: softer); the brake stays
+  manual;
+* automated (both pedals): + K_a·(θ − θ_ideal) + b_a·θ̇, driving each pedal to its ideal angle.
+  With no foot the pedal settles where F0 + Kθ + K_a(θ − θ_id) = 0, an error
+  (F0 + Kθ_id)/(K + K_a) ≤ (10 + 100·0.3)/(100 + 5000) = 0.0078 rad = 2.6 % of the travel.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from phantomjam.control.follower_stopper import follower_stopper
+from phantomjam.control.pid import PIDGains, PIDState, pid_init, pid_step
+from phantomjam.pedal.dynamics import PedalParams, elastic_force
+
+CONDITIONS = ("manual", "haptic", "automated")
+MANUAL, HAPTIC, AUTOMATED = range(3)
+
+
+class SharedControlParams(NamedTuple):
+    speed_limit_mps: jnp.ndarray  # U
+    dx0_m: jnp.ndarray  # (3,) FollowerStopper Δx⁰
+    decel_mps2: jnp.ndarray  # (3,) FollowerStopper d
+    release_band_mps: jnp.ndarray  # 0.25: −band ≤ e ≤ 0 releases both pedals (seed eq. 3)
+    accel_pid: PIDGains
+    brake_pid: PIDGains
+    haptic_release_npr2: jnp.ndarray  # K_h when θ > θ_ideal [N/rad²] (seed: 300)
+    haptic_press_npr2: jnp.ndarray  # K_h when θ < θ_ideal [N/rad²] (seed: 30)
+    automation_stiffness_npr: jnp.ndarray  # K_a [N/rad]
+    automation_damping_nspr: jnp.ndarray  # b_a [N·s/rad]
+    accel_pedal: PedalParams
+    brake_pedal: PedalParams
+
+
+class ControllerState(NamedTuple):
+    accel_pid: PIDState
+    brake_pid: PIDState
+
+
+class ControllerOutput(NamedTuple):
+    v_cmd_mps: jnp.ndarray
+    accel_ideal: jnp.ndarray  # S_acc^ideal ∈ [0, 1]
+    brake_ideal: jnp.ndarray  # S_brake^ideal ∈ [0, 1]
+    accel_elastic_n: jnp.ndarray  # position-dependent part of the accelerator's reaction [N]
+    brake_elastic_n: jnp.ndarray
+    accel_tangent_npr: jnp.ndarray  # dF_el/dθ of each pedal, for the pedal integrator [N/rad]
+    brake_tangent_npr: jnp.ndarray
+    accel_damping_nspr: jnp.ndarray  # total damping on each pedal [N·s/rad]
+    brake_damping_nspr: jnp.ndarray
+    accel_force_n: jnp.ndarray  # the force command to each control loader [N]
+    brake_force_n: jnp.ndarray
+    accel_stiffness_npr: jnp.ndarray  # the accelerator's effective stiffness [N/rad]
+
+
+def controller_init(shape=()) -> ControllerState:
+    return ControllerState(pid_init(shape), pid_init(shape))
+
+
+def ideal_positions(p: SharedControlParams, state: ControllerState, v_cmd, speed, dt):
+    """Switching logic and the two PIDs: (S_acc^ideal, S_brake^ideal, new state)."""
+    e = v_cmd - speed
+    accel_in = jnp.where(e > 0.0, e, 0.0)
+    brake_in = jnp.where(e < -p.release_band_mps, -e, 0.0)
+    accel_ideal, accel_pid = pid_step(p.accel_pid, state.accel_pid, accel_in, dt)
+    brake_ideal, brake_pid = pid_step(p.brake_pid, state.brake_pid, brake_in, dt)
+    return accel_ideal, brake_ideal, ControllerState(accel_pid, brake_pid)
+
+
+def haptic_stiffness(p: SharedControlParams, angle, ideal_angle):
+    """K + K_h·(θ − θ_ideal), K_h by the side of the ideal angle [N/rad]."""
+    k_h = jnp.where(angle > ideal_angle, p.haptic_release_npr2, p.haptic_press_npr2)
+    return p.accel_pedal.stiffness_npr + k_h * (angle - ideal_angle)
+
+
+def controller_step(
+    p: SharedControlParams,
+    state: ControllerState,
+    gap_m,
+    speed_mps,
+    lead_speed_mps,
+    accel_angle_rad,
+    accel_rate_rps,
+    brake_angle_rad,
+    brake_rate_rps,
+    dt,
+    condition,
+    variant: str = "seed",
+):
+    """One controller update. ``condition`` is 0 manual, 1 haptic, 2 automated (an array, so
+    runs of all three conditions share one compiled program); ``variant`` the FollowerStopper's.
+    Returns (ControllerOutput, new state)."""
+    v_cmd = follower_stopper(
+        gap_m, speed_mps, lead_speed_mps, p.speed_limit_mps, variant, p.dx0_m, p.decel_mps2
+    )
+    accel_ideal, brake_ideal, state = ideal_positions(p, state, v_cmd, speed_mps, dt)
+    acc, brk = p.accel_pedal, p.brake_pedal
+    acc_id, brk_id = accel_ideal * acc.max_angle_rad, brake_ideal * brk.max_angle_rad
+    haptic, automated = condition == HAPTIC, condition == AUTOMATED
+    k_h = jnp.where(accel_angle_rad > acc_id, p.haptic_release_npr2, p.haptic_press_npr2)
+    stiffness = jnp.where(haptic, haptic_stiffness(p, accel_angle_rad, acc_id), acc.stiffness_npr)
+    # d/dθ of (K + K_h(θ − θ_id))·θ is K + K_h(2θ − θ_id)
+    tangent = jnp.where(
+        haptic, acc.stiffness_npr + k_h * (2 * accel_angle_rad - acc_id), acc.stiffness_npr
+    )
+    acc_el = elastic_force(acc, accel_angle_rad, stiffness)
+    brk_el = elastic_force(brk, brake_angle_rad)
+    k_a = jnp.where(automated, p.automation_stiffness_npr, 0.0)
+    b_a = jnp.where(automated, p.automation_damping_nspr, 0.0)
+    acc_el = acc_el + k_a * (accel_angle_rad - acc_id)
+    brk_el = brk_el + k_a * (brake_angle_rad - brk_id)
+    acc_c, brk_c = acc.damping_nspr + b_a, brk.damping_nspr + b_a
+    out = ControllerOutput(
+        v_cmd_mps=v_cmd,
+        accel_ideal=accel_ideal,
+        brake_ideal=brake_ideal,
+        accel_elastic_n=acc_el,
+        brake_elastic_n=brk_el,
+        accel_tangent_npr=tangent + k_a,
+        brake_tangent_npr=brk.stiffness_npr + k_a,
+        accel_damping_nspr=acc_c,
+        brake_damping_nspr=brk_c,
+        accel_force_n=acc_el + acc_c * accel_rate_rps,
+        brake_force_n=brk_el + brk_c * brake_rate_rps,
+        accel_stiffness_npr=stiffness,
+    )
+    return out, state
+
+
+def default_params(speed_limit_mps: float = 7.0) -> SharedControlParams:
+    """The seed's controller (Table 1, §II.1) on the default pedals; the automation gains are a
+    choice: K_a = 5000 N/rad keeps the no-foot error ≤ 2.6 % of the travel, and
+    b_a = 54 N·s/rad gives the automated pedal (K + K_a, m_eff·r = 0.3 kg·m) a damping ratio
+    b/(2√((K + K_a)·m_eff·r)) ≈ 0.7 at 130 rad/s."""
+    from phantomjam.control.follower_stopper import DECEL_MPS2, DX0_M
+    from phantomjam.pedal.dynamics import DEFAULT
+
+    f32 = jnp.float32
+    return SharedControlParams(
+        speed_limit_mps=f32(speed_limit_mps),
+        dx0_m=jnp.asarray(DX0_M, dtype=f32),
+        decel_mps2=jnp.asarray(DECEL_MPS2, dtype=f32),
+        release_band_mps=f32(0.25),
+        accel_pid=PIDGains(f32(1.0), f32(0.01), f32(0.05), f32(0.01)),
+        brake_pid=PIDGains(f32(0.7), f32(-0.04), f32(0.1), f32(0.01)),
+        haptic_release_npr2=f32(300.0),
+        haptic_press_npr2=f32(30.0),
+        automation_stiffness_npr=f32(5000.0),
+        automation_damping_nspr=f32(54.0),
+        accel_pedal=PedalParams(*(f32(x) for x in DEFAULT)),
+        brake_pedal=PedalParams(*(f32(x) for x in DEFAULT)),
+    )
