@@ -42,7 +42,7 @@ def test_write_read_round_trip(rec, tmp_path):
     for k in rec.traffic:
         assert np.array_equal(back.traffic[k], rec.traffic[k])
     for k in rec.ego:
-        assert np.array_equal(back.ego[k], rec.ego[k])
+        assert np.array_equal(back.ego[k], rec.ego[k], equal_nan=rec.ego[k].dtype != bool)
     man = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert man["seed"] == 3 and man["package_version"] and "git_revision" in man
     assert man["scenario"]["ring"]["length_m"] == 260.0

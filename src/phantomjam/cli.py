@@ -38,12 +38,17 @@ def simulate(
     config: ConfigOpt = None,
     set_: SetOpt = None,
     seed: SeedOpt = None,
+    condition: Annotated[
+        str | None,
+        typer.Option(help="direct | manual | haptic | automated (sets ego.condition)."),
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Recording folder.")] = Path("out/simulate"),
     plot: Annotated[bool, typer.Option(help="Also write the figures.")] = True,
 ) -> None:
     """Run one session on the ring and record it (vehicles.parquet, ego.parquet, manifest)."""
+    sets = (set_ or []) + ([f"ego.condition={condition!r}"] if condition else [])
     try:
-        scenario = load_scenario(config, set_ or [], seed)
+        scenario = load_scenario(config, sets, seed)
     except ConfigError as e:
         raise _fail(str(e)) from None
     from phantomjam.simulation import simulate as run
@@ -55,7 +60,8 @@ def simulate(
     s = rec.summary
     typer.echo(
         f"simulated {scenario.time.duration_s:g} s, {scenario.ring.vehicles} vehicles on "
-        f"{scenario.ring.length_m:g} m, ego driver {scenario.ego.driver!r}, seed "
+        f"{scenario.ring.length_m:g} m, ego driver {scenario.ego.driver!r}, condition "
+        f"{scenario.ego.condition!r}, seed "
         f"{scenario.seed} in {wall:.2f} s (incl. compilation)"
     )
     jam = "solved" if s.jam_solved else "not solved"

@@ -46,12 +46,13 @@ class Time(_Section):
     dt_s: float = Field(
         0.1, gt=0, le=1.0, description="Traffic step [s] (Treiber's ballistic update, 0.1 s)."
     )
-    ego_substeps: int = Field(
-        1,
+    ego_substeps: int | None = Field(
+        None,
         ge=1,
         le=1000,
         description="Ego inner-loop steps per traffic step (pedal/vehicle loop at"
-        " dt_s/ego_substeps; 100 gives the 1 kHz of a control loader at dt_s = 0.1 s).",
+        " dt_s/ego_substeps). Default: 1 with ego.condition = 'direct', else the substeps of a"
+        " 1 kHz control loader (100 at dt_s = 0.1 s).",
     )
     record_traffic_hz: float = Field(10.0, gt=0, description="Traffic recording rate [Hz].")
 
@@ -171,6 +172,10 @@ class HumanDriver(_Section):
     reaction_time_s: float = Field(
         1.0, ge=0, le=3, description="Perception–reaction delay [s] (Green 2000: 0.7–1.5 s)."
     )
+    foot_stiffness_npr: float = Field(
+        300.0, ge=0, le=1e4, description="Foot's stiffness around the intended angle [N/rad]."
+    )
+    foot_damping_nspr: float = Field(5.0, ge=0, le=1e3, description="Foot damping [N·s/rad].")
     time_headway_s: float | None = Field(None, gt=0, le=10, description="T [s]; default traffic.")
     max_accel_mps2: float | None = Field(
         None, gt=0, le=10, description="a [m/s²]; default traffic."
@@ -203,13 +208,79 @@ class FollowerStopper(_Section):
         return self
 
 
+class Pedal(_Section):
+    """A control-loaded pedal (MODEL.md §4d); see phantomjam.pedal.dynamics for the sources."""
+
+    max_angle_rad: float = Field(0.3, gt=0, le=1.5, description="Travel θ_max [rad].")
+    preload_n: float = Field(10.0, ge=0, le=200, description="Preload F0 [N].")
+    stiffness_npr: float = Field(100.0, ge=0, le=10_000, description="Spring K [N/rad].")
+    damping_nspr: float = Field(3.0, ge=0, le=1000, description="Damping b [N·s/rad].")
+    lever_arm_m: float = Field(0.2, gt=0, le=1, description="Pad lever arm r [m].")
+    effective_mass_kg: float = Field(
+        1.5, gt=0, le=20, description="Pedal plus foot mass at the pad m_eff [kg]."
+    )
+
+
+class Controller(_Section):
+    """The haptic shared controller (seed §II.1, App. A, Table 1; MODEL.md §4)."""
+
+    release_band_mps: float = Field(
+        0.25, ge=0, le=5, description="−band ≤ e ≤ 0 releases both pedals [m/s] (seed eq. 3)."
+    )
+    accel_pid: tuple[float, float, float] = Field(
+        (1.0, 0.01, 0.05), description="Accelerator Kp, Ki, Kd (seed Table 1)."
+    )
+    brake_pid: tuple[float, float, float] = Field(
+        (0.7, -0.04, 0.1), description="Brake Kp, Ki, Kd on the speed excess (seed Table 1)."
+    )
+    derivative_filter_s: float = Field(
+        0.01, gt=0, le=1, description="PID derivative filter τ_f [s] (Simulink's N = 100)."
+    )
+    haptic_release_npr2: float = Field(
+        300.0, ge=0, le=1e5, description="K_h when the pedal must be released [N/rad²] (seed)."
+    )
+    haptic_press_npr2: float = Field(
+        30.0, ge=0, le=1e5, description="K_h when the pedal must be pressed [N/rad²] (seed)."
+    )
+    automation_stiffness_npr: float = Field(
+        5000.0, ge=0, le=1e5, description="K_a driving a pedal to its ideal angle [N/rad]."
+    )
+    automation_damping_nspr: float = Field(
+        54.0, ge=0, le=1e4, description="b_a of the automated pedals [N·s/rad] (ζ ≈ 0.7)."
+    )
+
+
+class Failure(_Section):
+    """The silent automation failure (seed §III.1): the controller is fed a gap of 1000 m."""
+
+    kind: Literal["gap_1000m", "none"] = Field("gap_1000m", description="What fails.")
+    time_s: float = Field(480.0, ge=0, description="Onset in haptic and automated [s].")
+    fed_gap_m: float = Field(1000.0, gt=0, description="The gap the controller sees [m].")
+    end_after_control_s: float = Field(
+        10.0,
+        ge=0,
+        description="The session ends this long after the driver regained control (first brake"
+        " press after the onset) [s]; time.duration_s is the hard cap.",
+    )
+
+
 class Ego(_Section):
-    """Vehicle 0: its car and who drives it."""
+    """Vehicle 0: its car, its pedals, and who drives it."""
 
     driver: Literal["human", "follower_stopper"] = Field(
-        "human", description="Who drives the ego pedals in `simulate`."
+        "human", description="Who drives the ego in `simulate` (the intent in the conditions)."
+    )
+    condition: Literal["direct", "manual", "haptic", "automated"] = Field(
+        "direct",
+        description="'direct': the driver's pedal positions go straight to the car (no pedal"
+        " physics); 'manual', 'haptic', 'automated': the seed's conditions on active pedals at"
+        " the ego loop's rate.",
     )
     vehicle: EgoVehicle = EgoVehicle()
+    accelerator: Pedal = Pedal()
+    brake: Pedal = Pedal()
+    controller: Controller = Controller()
+    failure: Failure = Failure()
     human: HumanDriver = HumanDriver()
     follower_stopper: FollowerStopper = FollowerStopper()
 
@@ -246,6 +317,13 @@ class Scenario(_Section):
                 f"{math.floor((r.length_m + jam_gap) / (r.vehicle_length_m + jam_gap))})"
             )
         return self
+
+    @property
+    def ego_substeps(self) -> int:
+        """The ego loop's substeps per traffic step, resolved (see time.ego_substeps)."""
+        if self.time.ego_substeps is not None:
+            return self.time.ego_substeps
+        return 1 if self.ego.condition == "direct" else max(1, round(self.time.dt_s / 0.001))
 
     @property
     def jam_gap_m(self) -> float:

@@ -25,7 +25,22 @@ import pyarrow.parquet as pq
 
 from phantomjam.config import Scenario, build
 
-EGO_SIGNALS = ("speed_mps", "gap_m", "accel_pedal", "brake_pedal", "drive_force_n")
+EGO_SIGNALS = (
+    "speed_mps",
+    "gap_m",
+    "accel_pedal",
+    "brake_pedal",
+    "drive_force_n",
+    "v_cmd_mps",
+    "accel_pedal_ideal",
+    "brake_pedal_ideal",
+    "accel_pedal_force_n",
+    "brake_pedal_force_n",
+    "accel_pedal_stiffness",
+    "failure_active",
+    "driver_in_control",
+)
+_BOOL_SIGNALS = ("failure_active", "driver_in_control")
 TRAFFIC_SIGNALS = ("position_m", "odometer_m", "speed_mps", "accel_mps2", "gap_m")
 
 
@@ -43,6 +58,8 @@ class Summary:
     collision: bool  # some gap went below 0
     first_collision_s: float | None
     collided_vehicles: tuple[int, ...]
+    control_regained_s: float | None = None  # first brake press after the failure onset
+    session_end_s: float | None = None  # the end rule's end, if before the hard cap
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,10 +82,14 @@ class Recording:
         dt = scenario.time.dt_s
         last = float(final.last_standstill_s)
         first = float(final.first_collision_s)
+        regained, end = float(final.control_regained_s), float(final.session_end_s)
+        ends_early = end < scenario.time.duration_s
         summary = Summary(
-            duration_s=scenario.time.duration_s,
+            control_regained_s=None if math.isinf(regained) else regained,
+            session_end_s=end if ends_early else None,
+            duration_s=end if ends_early else scenario.time.duration_s,
             jam_lifetime_s=max(last, 0.0),
-            jam_solved=bool(last < scenario.time.duration_s - 0.5 * dt),
+            jam_solved=bool(last < (end if ends_early else scenario.time.duration_s) - 0.5 * dt),
             collision=bool(np.asarray(final.collided).any()),
             first_collision_s=None if math.isinf(first) else first,
             collided_vehicles=tuple(int(i) for i in np.flatnonzero(final.collided)),
@@ -90,6 +111,13 @@ class Recording:
             "gap_m": np.asarray(frames.gap_m),
         }
         ego_signals = {k: np.asarray(v) for k, v in ego._asdict().items()}
+        for k in _BOOL_SIGNALS:
+            ego_signals[k] = ego_signals[k].astype(bool)
+        if ends_early:  # the end rule cut the session: keep what happened before its end
+            keep, keep_t = time_s < end, traffic_time_s < end
+            time_s, traffic_time_s = time_s[keep], traffic_time_s[keep_t]
+            ego_signals = {k: x[keep] for k, x in ego_signals.items()}
+            traffic = {k: x[keep_t] for k, x in traffic.items()}
         return cls(scenario, summary, time_s, ego_signals, traffic_time_s, traffic)
 
     # ------------------------------------------------------------------ tables

@@ -11,6 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from phantomjam.config import Scenario
+from phantomjam.control.pid import PIDGains
+from phantomjam.control.shared import CONDITIONS, SharedControlParams
+from phantomjam.pedal.dynamics import PedalParams
 from phantomjam.traffic.models import CarFollowing
 from phantomjam.vehicle import VehicleParams
 
@@ -25,6 +28,7 @@ class Structure:
     traffic_model: str
     human_model: str
     ego_driver: str
+    active_pedals: bool  # the ego loop runs pedals and controller (condition ≠ "direct")
     follower_stopper_variant: str
     ego_substeps: int
     delay_slots: int
@@ -67,6 +71,18 @@ class FollowerStopperParams(NamedTuple):
     tracking_time_s: jnp.ndarray
 
 
+class EgoControlParams(NamedTuple):
+    """The ego's active pedals, controller, interim foot and failure (scalars)."""
+
+    condition: jnp.ndarray  # int32: 0 manual, 1 haptic, 2 automated (unused when direct)
+    controller: SharedControlParams
+    foot_stiffness_npr: jnp.ndarray
+    foot_damping_nspr: jnp.ndarray
+    failure_time_s: jnp.ndarray  # inf when no failure (or in manual)
+    fed_gap_m: jnp.ndarray
+    end_after_control_s: jnp.ndarray
+
+
 class Params(NamedTuple):
     """All numbers of one session; a leading axis on every leaf makes a batch."""
 
@@ -79,6 +95,7 @@ class Params(NamedTuple):
     vehicle: VehicleParams
     human: HumanParams
     follower_stopper: FollowerStopperParams
+    ego_control: EgoControlParams
 
 
 def structure_of(scenario: Scenario) -> Structure:
@@ -88,8 +105,9 @@ def structure_of(scenario: Scenario) -> Structure:
         traffic_model=scenario.traffic.model,
         human_model=scenario.ego.human.model or scenario.traffic.model,
         ego_driver=scenario.ego.driver,
+        active_pedals=scenario.ego.condition != "direct",
         follower_stopper_variant=scenario.ego.follower_stopper.variant,
-        ego_substeps=t.ego_substeps,
+        ego_substeps=scenario.ego_substeps,
         delay_slots=reaction_steps(scenario) + 1,
         steps=t.steps,
         steps_per_record=t.steps_per_record,
@@ -149,6 +167,7 @@ def params_of(scenario: Scenario) -> Params:
         tracking_time_s=f32(fs.tracking_time_s),
     )
     return Params(
+        ego_control=ego_control_params(scenario),
         dt_s=f32(scenario.time.dt_s),
         ring_length_m=f32(scenario.ring.length_m),
         vehicle_length_m=full(scenario.ring.vehicle_length_m),
@@ -158,6 +177,42 @@ def params_of(scenario: Scenario) -> Params:
         vehicle=vehicle,
         human=human,
         follower_stopper=follower,
+    )
+
+
+def ego_control_params(scenario: Scenario) -> EgoControlParams:
+    ego, f32 = scenario.ego, np.float32
+    c, fs = ego.controller, ego.follower_stopper
+
+    def pedal(p):
+        return PedalParams(*(f32(getattr(p, name)) for name in PedalParams._fields))
+
+    def gains(k):
+        return PIDGains(f32(k[0]), f32(k[1]), f32(k[2]), f32(c.derivative_filter_s))
+
+    controller = SharedControlParams(
+        speed_limit_mps=f32(scenario.ring.speed_limit_mps),
+        dx0_m=np.asarray(fs.dx0_m, dtype=f32),
+        decel_mps2=np.asarray(fs.decel_mps2, dtype=f32),
+        release_band_mps=f32(c.release_band_mps),
+        accel_pid=gains(c.accel_pid),
+        brake_pid=gains(c.brake_pid),
+        haptic_release_npr2=f32(c.haptic_release_npr2),
+        haptic_press_npr2=f32(c.haptic_press_npr2),
+        automation_stiffness_npr=f32(c.automation_stiffness_npr),
+        automation_damping_nspr=f32(c.automation_damping_nspr),
+        accel_pedal=pedal(ego.accelerator),
+        brake_pedal=pedal(ego.brake),
+    )
+    fails = ego.failure.kind != "none" and ego.condition in ("haptic", "automated")
+    return EgoControlParams(
+        condition=np.int32(CONDITIONS.index(ego.condition) if ego.condition in CONDITIONS else 0),
+        controller=controller,
+        foot_stiffness_npr=f32(ego.human.foot_stiffness_npr),
+        foot_damping_nspr=f32(ego.human.foot_damping_nspr),
+        failure_time_s=f32(ego.failure.time_s if fails else np.inf),
+        fed_gap_m=f32(ego.failure.fed_gap_m),
+        end_after_control_s=f32(ego.failure.end_after_control_s),
     )
 
 

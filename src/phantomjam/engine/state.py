@@ -10,6 +10,7 @@ import numpy as np
 
 from phantomjam import kinematics
 from phantomjam.config import Scenario
+from phantomjam.control.shared import ControllerState, controller_init
 from phantomjam.engine.params import Structure, initial_positions, vehicle_params
 from phantomjam.vehicle import resistance
 
@@ -24,6 +25,11 @@ class State(NamedTuple):
     noise_mps2: jnp.ndarray  # (N,) Ornstein–Uhlenbeck acceleration noise of the traffic cars
     key: jnp.ndarray  # PRNG key of the run (raw uint32 pair)
     drive_force_n: jnp.ndarray  # ego powertrain force (lagged)
+    pedal_angle_rad: jnp.ndarray  # (2,) accelerator, brake (active pedals only)
+    pedal_rate_rps: jnp.ndarray  # (2,)
+    controller: ControllerState  # the shared controller's PID states
+    control_regained_s: jnp.ndarray  # first brake press after the failure onset, or inf
+    session_end_s: jnp.ndarray  # inf until control is regained; then + end_after_control_s
     memory: jnp.ndarray  # (delay_slots, 4) ego driver's perceived (gap, v, v_lead, a_lead)
     collided: jnp.ndarray  # (N,) bool: this vehicle's gap has been < 0
     first_collision_s: jnp.ndarray  # time of the first gap < 0, or inf
@@ -57,6 +63,11 @@ def initial_state(scenario: Scenario, structure: Structure) -> State:
         key=np.asarray(jax.random.key_data(jax.random.key(scenario.seed))),
         # Steady cruise at the initial speed: the powertrain balances the resistances.
         drive_force_n=f32(resistance(vehicle_params(scenario), speed[0])),
+        pedal_angle_rad=np.zeros(2, dtype=f32),
+        pedal_rate_rps=np.zeros(2, dtype=f32),
+        controller=jax.tree.map(np.asarray, controller_init()),
+        control_regained_s=f32(np.inf),
+        session_end_s=f32(np.inf),
         memory=np.tile(obs, (structure.delay_slots, 1)),
         collided=np.zeros(n, dtype=bool),
         first_collision_s=f32(np.inf),

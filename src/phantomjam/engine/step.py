@@ -16,20 +16,30 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from phantomjam import kinematics, vehicle
+from phantomjam import kinematics
+from phantomjam.engine.ego import ego_loop
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import EgoInputs, State
 from phantomjam.traffic.models import accel
 
 
 class EgoSignals(NamedTuple):
-    """Ego signals of one step (state at its start, inputs during it), recorded at full rate."""
+    """Ego signals of one step (state at its start, inputs and controller during it), recorded
+    at the full traffic rate. Controller signals are NaN with ``ego.condition = "direct"``."""
 
     speed_mps: jnp.ndarray
     gap_m: jnp.ndarray
-    accel_pedal: jnp.ndarray
+    accel_pedal: jnp.ndarray  # positions that reached the car (0–1)
     brake_pedal: jnp.ndarray
     drive_force_n: jnp.ndarray
+    v_cmd_mps: jnp.ndarray
+    accel_pedal_ideal: jnp.ndarray
+    brake_pedal_ideal: jnp.ndarray
+    accel_pedal_force_n: jnp.ndarray
+    brake_pedal_force_n: jnp.ndarray
+    accel_pedal_stiffness: jnp.ndarray
+    failure_active: jnp.ndarray
+    driver_in_control: jnp.ndarray
 
 
 def noise_draws(key_data, steps, vehicles: int, dtype=jnp.float32):
@@ -54,45 +64,36 @@ def traffic_accel(structure: Structure, params: Params, state: State, gap, xi):
     return jnp.maximum(a_model + noise, -p.max_decel), noise
 
 
-def ego_loop(structure: Structure, params: Params, state: State, inputs: EgoInputs):
-    """The ego's fast loop over one traffic step: returns (dx, v, mean accel, drive force)."""
-    vp = params.vehicle
-    h = params.dt_s / structure.ego_substeps
-    accel_pedal, brake_pedal = inputs.accel_pedal, inputs.brake_pedal
-
-    def sub(_, carry):
-        dx, v, force = carry
-        force = vehicle.powertrain_step(
-            vp, force, vehicle.drive_force_target(vp, accel_pedal, v), h
-        )
-        a = vehicle.acceleration(vp, force, brake_pedal, v)
-        ddx, v_new, _ = kinematics.ballistic(v, a, h)
-        return dx + ddx, v_new, force
-
-    v0 = state.speed_mps[0]
-    dx, v, force = jax.lax.fori_loop(
-        0, structure.ego_substeps, sub, (jnp.zeros_like(v0), v0, state.drive_force_n)
-    )
-    return dx, v, (v - v0) / params.dt_s, force
-
-
 def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, noise):
     """Advance the ring by one traffic step; ``noise`` is (N,) standard normals."""
     inputs = EgoInputs(*(jnp.clip(x, 0.0, 1.0) for x in inputs))
     gap = state.gap_m
     a_cmd, noise = traffic_accel(structure, params, state, gap, noise)
     dx, v_new, a_eff = kinematics.ballistic(state.speed_mps, a_cmd, params.dt_s)
-    ego_dx, ego_v, ego_a, force = ego_loop(structure, params, state, inputs)
-    dx, v_new, a_eff = dx.at[0].set(ego_dx), v_new.at[0].set(ego_v), a_eff.at[0].set(ego_a)
+    ego = ego_loop(structure, params, state, inputs)
+    ego_a = (ego.speed_mps - state.speed_mps[0]) / params.dt_s
+    dx, v_new = dx.at[0].set(ego.dx_m), v_new.at[0].set(ego.speed_mps)
+    a_eff = a_eff.at[0].set(ego_a)
     pos, laps = kinematics.advance(state.position_m, state.laps, dx, params.ring_length_m)
 
     t_new = (state.step + 1).astype(params.dt_s.dtype) * params.dt_s
     gap_new = kinematics.gaps(pos, params.vehicle_length_m, params.ring_length_m)
-    hit = gap_new < 0.0
+    # After the failure, the driver has regained control at their first brake press (5 % of
+    # the travel, with a foot on the pedal); the session ends end_after_control_s later.
+    # Nothing is tracked after the end.
+    braking = ego.driver_in_control & (ego.brake_pedal > 0.05)
+    regained = jnp.where(
+        jnp.isinf(state.control_regained_s) & ego.failure_active & braking,
+        t_new,
+        state.control_regained_s,
+    )
+    session_end = regained + params.ego_control.end_after_control_s
+    running = t_new <= state.session_end_s
+    hit = (gap_new < 0.0) & running
     first_collision = jnp.where(
         jnp.isinf(state.first_collision_s) & hit.any(), t_new, state.first_collision_s
     )
-    standing = (v_new < params.standstill_mps).any()
+    standing = (v_new < params.standstill_mps).any() & running
     new = State(
         step=state.step + 1,
         position_m=pos,
@@ -102,12 +103,29 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         accel_mps2=a_eff,
         noise_mps2=noise,
         key=state.key,
-        drive_force_n=force,
+        drive_force_n=ego.drive_force_n,
+        pedal_angle_rad=ego.pedal_angle_rad,
+        pedal_rate_rps=ego.pedal_rate_rps,
+        controller=ego.controller,
+        control_regained_s=regained,
+        session_end_s=session_end,
         memory=state.memory,
         collided=state.collided | hit,
         first_collision_s=first_collision,
         last_standstill_s=jnp.where(standing, t_new, state.last_standstill_s),
     )
     return new, EgoSignals(
-        state.speed_mps[0], gap[0], inputs.accel_pedal, inputs.brake_pedal, force
+        state.speed_mps[0],
+        gap[0],
+        ego.accel_pedal,
+        ego.brake_pedal,
+        ego.drive_force_n,
+        ego.v_cmd_mps,
+        ego.accel_pedal_ideal,
+        ego.brake_pedal_ideal,
+        ego.accel_pedal_force_n,
+        ego.brake_pedal_force_n,
+        ego.accel_pedal_stiffness,
+        ego.failure_active,
+        ego.driver_in_control,
     )

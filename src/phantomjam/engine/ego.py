@@ -1,0 +1,196 @@
+"""The ego's fast loop: ``ego_substeps`` updates at h = dt/ego_substeps inside one traffic step,
+the traffic held (zero-order hold) — the control-loader rate of the seed's rig (≈ 1 kHz).
+
+Two forms, chosen by ``structure.active_pedals``:
+
+* direct (``ego.condition = "direct"``): the inputs are the pedal positions; powertrain and car
+  only;
+* active pedals (``manual``, ``haptic``, ``automated``): the inputs are the driver's *intended*
+  pedal positions. Each substep runs the shared controller (phantomjam.control.shared), the foot
+  on each pedal, both pedals' physics (phantomjam.pedal) and the car; the pedal angles are what
+  reach the car.
+
+Interim foot (until the virtual participants): when the driver intends to press a pedal, the
+foot pushes with the force the normal pedal needs at the intended angle, F0 + K·θ_int, plus a
+spring-damper K_f·(θ_int − θ) − b_f·θ̇ around it; otherwise it is off that pedal. In
+``automated`` the feet are off both pedals (nobody overrides yet: the supervisor and its
+takeover come with the virtual participants).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from phantomjam import kinematics, vehicle
+from phantomjam.control.shared import AUTOMATED, controller_step
+from phantomjam.engine.params import Params, Structure
+from phantomjam.engine.state import EgoInputs, State
+from phantomjam.pedal.dynamics import pedal_step
+
+
+class EgoLoopOut(NamedTuple):
+    dx_m: jnp.ndarray
+    speed_mps: jnp.ndarray
+    drive_force_n: jnp.ndarray
+    pedal_angle_rad: jnp.ndarray  # (2,) accelerator, brake
+    pedal_rate_rps: jnp.ndarray
+    controller: object
+    accel_pedal: jnp.ndarray  # the positions that reached the car, last substep
+    brake_pedal: jnp.ndarray
+    v_cmd_mps: jnp.ndarray
+    accel_pedal_ideal: jnp.ndarray
+    brake_pedal_ideal: jnp.ndarray
+    accel_pedal_force_n: jnp.ndarray
+    brake_pedal_force_n: jnp.ndarray
+    accel_pedal_stiffness: jnp.ndarray
+    failure_active: jnp.ndarray
+    driver_in_control: jnp.ndarray
+
+
+def _car_substep(vp, force, accel_pedal, brake_pedal, v, h):
+    force = vehicle.powertrain_step(vp, force, vehicle.drive_force_target(vp, accel_pedal, v), h)
+    a = vehicle.acceleration(vp, force, brake_pedal, v)
+    ddx, v_new, _ = kinematics.ballistic(v, a, h)
+    return ddx, v_new, force
+
+
+def direct_loop(structure: Structure, params: Params, state: State, inputs: EgoInputs):
+    h = params.dt_s / structure.ego_substeps
+
+    def sub(_, carry):
+        dx, v, force = carry
+        ddx, v, force = _car_substep(
+            params.vehicle, force, inputs.accel_pedal, inputs.brake_pedal, v, h
+        )
+        return dx + ddx, v, force
+
+    v0 = state.speed_mps[0]
+    dx, v, force = jax.lax.fori_loop(
+        0, structure.ego_substeps, sub, (jnp.zeros_like(v0), v0, state.drive_force_n)
+    )
+    nan = jnp.full_like(v0, jnp.nan)
+    return EgoLoopOut(
+        dx,
+        v,
+        force,
+        state.pedal_angle_rad,
+        state.pedal_rate_rps,
+        state.controller,
+        inputs.accel_pedal,
+        inputs.brake_pedal,
+        nan,
+        nan,
+        nan,
+        nan,
+        nan,
+        nan,
+        jnp.zeros((), bool),
+        jnp.ones((), bool),
+    )
+
+
+def active_loop(structure: Structure, params: Params, state: State, intent: EgoInputs):
+    ec, vp = params.ego_control, params.vehicle
+    cp = ec.controller
+    acc_p, brk_p = cp.accel_pedal, cp.brake_pedal
+    h = params.dt_s / structure.ego_substeps
+    t0 = state.step.astype(params.dt_s.dtype) * params.dt_s
+    failing = t0 >= ec.failure_time_s
+    gap0, lead_speed = state.gap_m[0], state.speed_mps[-1]
+    feet_on = ec.condition != AUTOMATED
+    intended = (intent.accel_pedal * acc_p.max_angle_rad, intent.brake_pedal * brk_p.max_angle_rad)
+
+    def foot(p, angle_int):
+        """Constant force, stiffness and damping of the foot on one pedal (0 when off)."""
+        on = feet_on & (angle_int > 0.0)
+        k_f = jnp.where(on, ec.foot_stiffness_npr, 0.0)
+        push = jnp.where(on, p.preload_n + p.stiffness_npr * angle_int, 0.0) + k_f * angle_int
+        return push, k_f, jnp.where(on, ec.foot_damping_nspr, 0.0)
+
+    foot_a, foot_b = foot(acc_p, intended[0]), foot(brk_p, intended[1])
+
+    def sub(_, carry):
+        dx, v, force, angle, rate, cs, _ = carry
+        gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 - dx)
+        out, cs = controller_step(
+            cp,
+            cs,
+            gap_seen,
+            v,
+            lead_speed,
+            angle[0],
+            rate[0],
+            angle[1],
+            rate[1],
+            h,
+            ec.condition,
+            structure.follower_stopper_variant,
+        )
+        new = []
+        for i, (p, el, k, c, (push, k_f, b_f)) in enumerate(
+            (
+                (acc_p, out.accel_elastic_n, out.accel_tangent_npr, out.accel_damping_nspr, foot_a),
+                (brk_p, out.brake_elastic_n, out.brake_tangent_npr, out.brake_damping_nspr, foot_b),
+            )
+        ):
+            new.append(
+                pedal_step(p, angle[i], rate[i], push, el + k_f * angle[i], k + k_f, c + b_f, h)
+            )
+        angle = jnp.stack([new[0][0], new[1][0]])
+        rate = jnp.stack([new[0][1], new[1][1]])
+        s_acc, s_brake = angle[0] / acc_p.max_angle_rad, angle[1] / brk_p.max_angle_rad
+        ddx, v, force = _car_substep(vp, force, s_acc, s_brake, v, h)
+        return dx + ddx, v, force, angle, rate, cs, out
+
+    v0 = state.speed_mps[0]
+    first_out, _ = controller_step(
+        cp,
+        state.controller,
+        gap0,
+        v0,
+        lead_speed,
+        state.pedal_angle_rad[0],
+        state.pedal_rate_rps[0],
+        state.pedal_angle_rad[1],
+        state.pedal_rate_rps[1],
+        h,
+        ec.condition,
+        structure.follower_stopper_variant,
+    )
+    carry = (
+        jnp.zeros_like(v0),
+        v0,
+        state.drive_force_n,
+        state.pedal_angle_rad,
+        state.pedal_rate_rps,
+        state.controller,
+        first_out,
+    )
+    dx, v, force, angle, rate, cs, out = jax.lax.fori_loop(0, structure.ego_substeps, sub, carry)
+    return EgoLoopOut(
+        dx,
+        v,
+        force,
+        angle,
+        rate,
+        cs,
+        angle[0] / acc_p.max_angle_rad,
+        angle[1] / brk_p.max_angle_rad,
+        out.v_cmd_mps,
+        out.accel_ideal,
+        out.brake_ideal,
+        out.accel_force_n,
+        out.brake_force_n,
+        out.accel_stiffness_npr,
+        failing,
+        feet_on,
+    )
+
+
+def ego_loop(structure: Structure, params: Params, state: State, inputs: EgoInputs) -> EgoLoopOut:
+    if structure.active_pedals:
+        return active_loop(structure, params, state, inputs)
+    return direct_loop(structure, params, state, inputs)
