@@ -39,9 +39,15 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=1024, help="sessions in the batch")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-sumo", action="store_true", help="skip SUMO")
+    ap.add_argument(
+        "--condition",
+        default="direct",
+        help="ego.condition: direct (pedal positions straight to the car) or "
+        "manual / haptic / automated (1 kHz pedal and controller loop)",
+    )
     args = ap.parse_args()
 
-    sc = load_scenario()
+    sc = load_scenario(overrides=[f"ego.condition='{args.condition}'"])
     n, steps = sc.ring.vehicles, sc.time.steps
     print(f"phantomjam {phantomjam.__version__}, jax {jax.__version__}, devices {jax.devices()}")
     print(

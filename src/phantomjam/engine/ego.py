@@ -113,7 +113,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     foot_a, foot_b = foot(acc_p, intended[0]), foot(brk_p, intended[1])
 
     def sub(_, carry):
-        dx, v, force, angle, rate, cs, _ = carry
+        dx, v, force, th_a, w_a, th_b, w_b, cs = carry
         gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 - dx)
         out, cs = controller_step(
             cp,
@@ -121,64 +121,82 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
             gap_seen,
             v,
             lead_speed,
-            angle[0],
-            rate[0],
-            angle[1],
-            rate[1],
+            th_a,
+            w_a,
+            th_b,
+            w_b,
             h,
             ec.condition,
             structure.follower_stopper_variant,
         )
-        new = []
-        for i, (p, el, k, c, (push, k_f, b_f)) in enumerate(
-            (
-                (acc_p, out.accel_elastic_n, out.accel_tangent_npr, out.accel_damping_nspr, foot_a),
-                (brk_p, out.brake_elastic_n, out.brake_tangent_npr, out.brake_damping_nspr, foot_b),
-            )
-        ):
-            new.append(
-                pedal_step(p, angle[i], rate[i], push, el + k_f * angle[i], k + k_f, c + b_f, h)
-            )
-        angle = jnp.stack([new[0][0], new[1][0]])
-        rate = jnp.stack([new[0][1], new[1][1]])
-        s_acc, s_brake = angle[0] / acc_p.max_angle_rad, angle[1] / brk_p.max_angle_rad
-        ddx, v, force = _car_substep(vp, force, s_acc, s_brake, v, h)
-        return dx + ddx, v, force, angle, rate, cs, out
+        push, k_f, b_f = foot_a
+        th_a, w_a = pedal_step(
+            acc_p,
+            th_a,
+            w_a,
+            push,
+            out.accel_elastic_n + k_f * th_a,
+            out.accel_tangent_npr + k_f,
+            out.accel_damping_nspr + b_f,
+            h,
+        )
+        push, k_f, b_f = foot_b
+        th_b, w_b = pedal_step(
+            brk_p,
+            th_b,
+            w_b,
+            push,
+            out.brake_elastic_n + k_f * th_b,
+            out.brake_tangent_npr + k_f,
+            out.brake_damping_nspr + b_f,
+            h,
+        )
+        ddx, v, force = _car_substep(
+            vp, force, th_a / acc_p.max_angle_rad, th_b / brk_p.max_angle_rad, v, h
+        )
+        return dx + ddx, v, force, th_a, w_a, th_b, w_b, cs
 
     v0 = state.speed_mps[0]
-    first_out, _ = controller_step(
-        cp,
-        state.controller,
-        gap0,
-        v0,
-        lead_speed,
-        state.pedal_angle_rad[0],
-        state.pedal_rate_rps[0],
-        state.pedal_angle_rad[1],
-        state.pedal_rate_rps[1],
-        h,
-        ec.condition,
-        structure.follower_stopper_variant,
-    )
+    angle, rate = state.pedal_angle_rad, state.pedal_rate_rps
     carry = (
         jnp.zeros_like(v0),
         v0,
         state.drive_force_n,
-        state.pedal_angle_rad,
-        state.pedal_rate_rps,
+        angle[0],
+        rate[0],
+        angle[1],
+        rate[1],
         state.controller,
-        first_out,
     )
-    dx, v, force, angle, rate, cs, out = jax.lax.fori_loop(0, structure.ego_substeps, sub, carry)
+    dx, v, force, th_a, w_a, th_b, w_b, cs = jax.lax.fori_loop(
+        0, structure.ego_substeps, sub, carry
+    )
+    # The recorded controller signals: the controller's view at the end of the step (one more
+    # evaluation, its state update discarded), so the fast loop carries no outputs.
+    gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 - dx)
+    out, _ = controller_step(
+        cp,
+        cs,
+        gap_seen,
+        v,
+        lead_speed,
+        th_a,
+        w_a,
+        th_b,
+        w_b,
+        h,
+        ec.condition,
+        structure.follower_stopper_variant,
+    )
     return EgoLoopOut(
         dx,
         v,
         force,
-        angle,
-        rate,
+        jnp.stack([th_a, th_b]),
+        jnp.stack([w_a, w_b]),
         cs,
-        angle[0] / acc_p.max_angle_rad,
-        angle[1] / brk_p.max_angle_rad,
+        th_a / acc_p.max_angle_rad,
+        th_b / brk_p.max_angle_rad,
         out.v_cmd_mps,
         out.accel_ideal,
         out.brake_ideal,
