@@ -77,8 +77,9 @@ def test_same_seed_same_output(sc):
     for k in a.traffic:
         assert np.array_equal(a.traffic[k], b.traffic[k])
     for k in a.ego:  # controller signals are NaN without a controller
-        assert np.array_equal(a.ego[k], b.ego[k], equal_nan=k.endswith(("_n", "ideal", "mps",
-                                                                         "stiffness")))
+        assert np.array_equal(
+            a.ego[k], b.ego[k], equal_nan=k.endswith(("_n", "ideal", "mps", "stiffness"))
+        )
     assert a.summary == b.summary
 
 
