@@ -88,3 +88,16 @@ def test_session_ends_after_the_driver_regains_control():
 def test_direct_condition_records_no_controller():
     r = simulate(load_scenario(overrides=["time.duration_s=10"]))
     assert np.isnan(r.ego["v_cmd_mps"]).all() and r.ego["driver_in_control"].all()
+
+
+def test_pressing_the_brake_overrides_the_automation():
+    """With an (interim) driver who steps in once their own intent asks for 0.3 of the brake,
+    the brake press after the failure overrides the automation for good: the driver is in
+    control from then on, the takeover time is recorded and the end rule cuts the session."""
+    r = simulate(condition("automated", "ego.human.takeover_brake=0.3"))
+    s = r.summary
+    assert s.control_regained_s is not None and 480 < s.control_regained_s < 490
+    t, in_control = r.time_s, r.ego["driver_in_control"]
+    assert not in_control[t < 480].any()
+    assert in_control[t > s.control_regained_s].all()
+    assert s.session_end_s == pytest.approx(s.control_regained_s + 10.0, abs=1e-3)

@@ -176,6 +176,14 @@ class HumanDriver(_Section):
         300.0, ge=0, le=1e4, description="Foot's stiffness around the intended angle [N/rad]."
     )
     foot_damping_nspr: float = Field(5.0, ge=0, le=1e3, description="Foot damping [N·s/rad].")
+    takeover_brake: float | None = Field(
+        None,
+        gt=0,
+        le=1,
+        description="In 'automated': the driver steps in (foot on the brake, overriding the"
+        " automation for good) once their own intent asks for at least this brake position;"
+        " None: nobody overrides. An interim supervisor until the virtual participants.",
+    )
     time_headway_s: float | None = Field(None, gt=0, le=10, description="T [s]; default traffic.")
     max_accel_mps2: float | None = Field(
         None, gt=0, le=10, description="a [m/s²]; default traffic."

@@ -14,7 +14,10 @@ Interim foot (until the virtual participants): when the driver intends to press 
 foot pushes with the force the normal pedal needs at the intended angle, F0 + K·θ_int, plus a
 spring-damper K_f·(θ_int − θ) − b_f·θ̇ around it; otherwise it is off that pedal. In
 ``automated`` the feet are off both pedals (nobody overrides yet: the supervisor and its
-takeover come with the virtual participants).
+takeover model come with the virtual participants). The override itself is here: with
+``ego.human.takeover_brake`` set, a driver whose own intent asks for that much brake puts the
+foot down, and pressing the brake overrides the automation for the rest of the session (the
+seed's takeover): both pedals are then the manual ones.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from phantomjam import kinematics, vehicle
-from phantomjam.control.shared import AUTOMATED, controller_step
+from phantomjam.control.shared import AUTOMATED, MANUAL, controller_step
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import EgoInputs, State
 from phantomjam.pedal.dynamics import pedal_step
@@ -48,6 +51,7 @@ class EgoLoopOut(NamedTuple):
     accel_pedal_stiffness: jnp.ndarray
     failure_active: jnp.ndarray
     driver_in_control: jnp.ndarray
+    taken_over: jnp.ndarray
 
 
 def _car_substep(vp, force, accel_pedal, brake_pedal, v, h):
@@ -89,6 +93,7 @@ def direct_loop(structure: Structure, params: Params, state: State, inputs: EgoI
         nan,
         jnp.zeros((), bool),
         jnp.ones((), bool),
+        state.taken_over,
     )
 
 
@@ -100,7 +105,10 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     t0 = state.step.astype(params.dt_s.dtype) * params.dt_s
     failing = t0 >= ec.failure_time_s
     gap0, lead_speed = state.gap_m[0], state.speed_mps[-1]
-    feet_on = ec.condition != AUTOMATED
+    automated = ec.condition == AUTOMATED
+    taken_over = state.taken_over | (automated & (intent.brake_pedal >= ec.takeover_brake))
+    feet_on = ~automated | taken_over
+    condition = jnp.where(automated & taken_over, MANUAL, ec.condition)
     intended = (intent.accel_pedal * acc_p.max_angle_rad, intent.brake_pedal * brk_p.max_angle_rad)
 
     def foot(p, angle_int):
@@ -126,7 +134,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
             th_b,
             w_b,
             h,
-            ec.condition,
+            condition,
             structure.follower_stopper_variant,
         )
         push, k_f, b_f = foot_a
@@ -185,7 +193,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         th_b,
         w_b,
         h,
-        ec.condition,
+        condition,
         structure.follower_stopper_variant,
     )
     return EgoLoopOut(
@@ -205,6 +213,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         out.accel_stiffness_npr,
         failing,
         feet_on,
+        taken_over,
     )
 
 

@@ -78,6 +78,7 @@ class EgoControlParams(NamedTuple):
     controller: SharedControlParams
     foot_stiffness_npr: jnp.ndarray
     foot_damping_nspr: jnp.ndarray
+    takeover_brake: jnp.ndarray  # brake intent at which the driver overrides (inf: never)
     failure_time_s: jnp.ndarray  # inf when no failure (or in manual)
     fed_gap_m: jnp.ndarray
     end_after_control_s: jnp.ndarray
@@ -210,6 +211,9 @@ def ego_control_params(scenario: Scenario) -> EgoControlParams:
         controller=controller,
         foot_stiffness_npr=f32(ego.human.foot_stiffness_npr),
         foot_damping_nspr=f32(ego.human.foot_damping_nspr),
+        takeover_brake=f32(
+            np.inf if ego.human.takeover_brake is None else ego.human.takeover_brake
+        ),
         failure_time_s=f32(ego.failure.time_s if fails else np.inf),
         fed_gap_m=f32(ego.failure.fed_gap_m),
         end_after_control_s=f32(ego.failure.end_after_control_s),

@@ -28,6 +28,7 @@ class State(NamedTuple):
     pedal_angle_rad: jnp.ndarray  # (2,) accelerator, brake (active pedals only)
     pedal_rate_rps: jnp.ndarray  # (2,)
     controller: ControllerState  # the shared controller's PID states
+    taken_over: jnp.ndarray  # bool: the driver has overridden the automation
     control_regained_s: jnp.ndarray  # first brake press after the failure onset, or inf
     session_end_s: jnp.ndarray  # inf until control is regained; then + end_after_control_s
     memory: jnp.ndarray  # (delay_slots, 4) ego driver's perceived (gap, v, v_lead, a_lead)
@@ -66,6 +67,7 @@ def initial_state(scenario: Scenario, structure: Structure) -> State:
         pedal_angle_rad=np.zeros(2, dtype=f32),
         pedal_rate_rps=np.zeros(2, dtype=f32),
         controller=jax.tree.map(np.asarray, controller_init()),
+        taken_over=np.bool_(False),
         control_regained_s=f32(np.inf),
         session_end_s=f32(np.inf),
         memory=np.tile(obs, (structure.delay_slots, 1)),
