@@ -35,3 +35,21 @@ def test_vectorised_and_unknown_variant():
     assert np.asarray(out) == pytest.approx([0.0, 8.0 / 3.0, 7.0])
     with pytest.raises(ValueError, match="seed, stern2018"):
         follower_stopper(5.0, 4.0, 4.0, 7.0, "flow")
+
+
+@pytest.mark.parametrize("variant", ["seed", "stern2018"])
+def test_boundaries_are_continuous(variant):
+    """At each threshold the neighbouring regions agree: Δx₁ → 0, Δx₂ → v_ref, Δx₃ → U.
+    With v = 6, v_l = 4: Δx₁ = 5.8333, Δx₂ = 7.25, Δx₃ = 10; v_ref = 6 (seed) or 4 (stern2018)."""
+    v_ref = 6.0 if variant == "seed" else 4.0
+    eps = 1e-4
+    for gap, expected in ((4.5 + 4 / 3, 0.0), (7.25, v_ref), (10.0, 7.0)):
+        assert fs(gap, 6.0, 4.0, variant) == pytest.approx(expected, abs=1e-4)
+        assert fs(gap + eps, 6.0, 4.0, variant) == pytest.approx(expected, abs=1e-2)
+    # at Δx₁ exactly the command is 0 (region 1 is Δx ≤ Δx₁); just above it is positive
+    assert fs(4.5, 4.0, 4.0, variant) == 0.0 and fs(4.5 + eps, 4.0, 4.0, variant) > 0.0
+
+
+def test_stern_variant_clamps_the_leader_speed():
+    # v_ref = min(max(v_l, 0), U): a leader above the limit counts as U, region 2 at Δv₋ = 0
+    assert fs(5.0, 9.0, 9.0, "stern2018") == pytest.approx(7.0 * 0.5 / 0.75)

@@ -7,7 +7,7 @@ ideal pedal positions → the force each control-loaded pedal applies in the cho
 Sign convention: e = v_cmd − v [m/s]. The accelerator PID acts on e when e > 0; the brake PID
 acts on the speed excess −e when e < −0.25 m/s, so that more excess means more brake; between
 them both PIDs receive 0 and both pedals are released (engine braking). As in the seed's Simulink
-switch, the inactive PID still runs, on an input of 0. Gains are the seed's, literally: the brake
+switch, the inactive PID still runs, on an input of 0; its pedal's ideal position is 0. Gains are the seed's, literally: the brake
 PID's Ki = −0.04 makes its integral term *reduce* the brake as a speed excess persists.
 
 Pedal forces are reactions at the pad, positive pushing the pedal up (see phantomjam.pedal):
@@ -75,12 +75,20 @@ def controller_init(shape=()) -> ControllerState:
 
 
 def ideal_positions(p: SharedControlParams, state: ControllerState, v_cmd, speed, dt):
-    """Switching logic and the two PIDs: (S_acc^ideal, S_brake^ideal, new state)."""
+    """Switching logic and the two PIDs: (S_acc^ideal, S_brake^ideal, new state).
+
+    The inactive PID receives 0 (the seed's Simulink switch), and the inactive pedal's ideal
+    position is 0 (seed eq. 3: "press the brake pedal and release the accelerator pedal",
+    "do nothing … where both pedals get released"). Both are needed: a PID fed 0 still outputs
+    Ki·∫e, and the accelerator's integral only ever grows (it integrates e > 0 alone), so
+    without the gate the ideal accelerator creeps up over a session (to ≈ 0.6 of the travel by
+    480 s in the automated default) and is pressed together with the brake."""
     e = v_cmd - speed
-    accel_in = jnp.where(e > 0.0, e, 0.0)
-    brake_in = jnp.where(e < -p.release_band_mps, -e, 0.0)
-    accel_ideal, accel_pid = pid_step(p.accel_pid, state.accel_pid, accel_in, dt)
-    brake_ideal, brake_pid = pid_step(p.brake_pid, state.brake_pid, brake_in, dt)
+    accelerate, brake = e > 0.0, e < -p.release_band_mps
+    accel_out, accel_pid = pid_step(p.accel_pid, state.accel_pid, jnp.where(accelerate, e, 0.0), dt)
+    brake_out, brake_pid = pid_step(p.brake_pid, state.brake_pid, jnp.where(brake, -e, 0.0), dt)
+    accel_ideal = jnp.where(accelerate, accel_out, 0.0)
+    brake_ideal = jnp.where(brake, brake_out, 0.0)
     return accel_ideal, brake_ideal, ControllerState(accel_pid, brake_pid)
 
 
