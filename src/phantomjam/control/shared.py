@@ -7,8 +7,9 @@ ideal pedal positions → the force each control-loaded pedal applies in the cho
 Sign convention: e = v_cmd − v [m/s]. The accelerator PID acts on e when e > 0; the brake PID
 acts on the speed excess −e when e < −0.25 m/s, so that more excess means more brake; between
 them both PIDs receive 0 and both pedals are released (engine braking). As in the seed's Simulink
-switch, the inactive PID still runs, on an input of 0; its pedal's ideal position is 0. Gains are the seed's, literally: the brake
-PID's Ki = −0.04 makes its integral term *reduce* the brake as a speed excess persists.
+switch, the inactive PID still runs, on an input of 0; its pedal's ideal position is 0. Gains
+are the seed's, literally: the brake PID's Ki = −0.04 makes its integral term *reduce* the
+brake as a speed excess persists.
 
 Pedal forces are reactions at the pad, positive pushing the pedal up (see phantomjam.pedal):
 
