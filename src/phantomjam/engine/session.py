@@ -42,10 +42,22 @@ def _frame(params: Params, state: State):
     return jnp.stack([state.position_m, laps, state.speed_mps, state.accel_mps2, state.gap_m])
 
 
+# Without active pedals only the first signals vary (the controller's are NaN, the driver is
+# in control, nothing fails): they alone go through the scan, the rest is filled in after it.
+_DIRECT_SIGNALS = 5
+
+
 def _unpack(frames, ego):
     traffic = TrafficFrame(*(frames[..., i, :] for i in range(len(TrafficFrame._fields))))
     traffic = traffic._replace(laps=traffic.laps.astype(jnp.int32))
-    return traffic, EgoSignals(*(ego[..., i] for i in range(len(EgoSignals._fields))))
+    n = len(EgoSignals._fields)
+    if ego.shape[-1] < n:
+        fill = [jnp.nan] * (n - _DIRECT_SIGNALS - 2) + [0.0, 1.0]  # …, failure, in control
+        ego = jnp.concatenate(
+            [ego, jnp.broadcast_to(jnp.asarray(fill, ego.dtype), ego.shape[:-1] + (len(fill),))],
+            axis=-1,
+        )
+    return traffic, EgoSignals(*(ego[..., i] for i in range(n)))
 
 
 def run(
@@ -74,7 +86,8 @@ def run(
         if u is None:
             u, state = policy(structure, params, state)
         state, sig = step(structure, params, state, u, xi)
-        return state, (jnp.stack(sig) if record else None)
+        kept = sig if structure.active_pedals else sig[:_DIRECT_SIGNALS]
+        return state, (jnp.stack(kept) if record else None)
 
     def interval(state, xs):
         frame = _frame(params, state) if record else None
