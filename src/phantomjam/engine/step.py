@@ -78,17 +78,20 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
 
     t_new = (state.step + 1).astype(params.dt_s.dtype) * params.dt_s
     gap_new = kinematics.gaps(pos, params.vehicle_length_m, params.ring_length_m)
-    # After the failure, the driver has regained control at their first brake press (5 % of
-    # the travel, with a foot on the pedal); the session ends end_after_control_s later.
-    # Nothing is tracked after the end.
-    braking = ego.driver_in_control & (ego.brake_pedal > 0.05)
-    regained = jnp.where(
-        jnp.isinf(state.control_regained_s) & ego.failure_active & braking,
-        t_new,
-        state.control_regained_s,
-    )
-    session_end = regained + params.ego_control.end_after_control_s
-    running = t_new <= state.session_end_s
+    if structure.active_pedals:
+        # After the failure, the driver has regained control at their first brake press (5 %
+        # of the travel, with a foot on the pedal); the session ends end_after_control_s
+        # later. Nothing is tracked after the end.
+        braking = ego.driver_in_control & (ego.brake_pedal > 0.05)
+        regained = jnp.where(
+            jnp.isinf(state.control_regained_s) & ego.failure_active & braking,
+            t_new,
+            state.control_regained_s,
+        )
+        session_end = regained + params.ego_control.end_after_control_s
+        running = t_new <= state.session_end_s
+    else:  # no controller, no failure: the session runs to its end
+        regained, session_end, running = state.control_regained_s, state.session_end_s, True
     hit = (gap_new < 0.0) & running
     first_collision = jnp.where(
         jnp.isinf(state.first_collision_s) & hit.any(), t_new, state.first_collision_s
