@@ -120,10 +120,9 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
 
     foot_a, foot_b = foot(acc_p, intended[0]), foot(brk_p, intended[1])
 
-    def sub(_, carry):
-        dx, v, force, th_a, w_a, th_b, w_b, cs = carry
+    def control(cs, dx, v, th_a, w_a, th_b, w_b):
         gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 - dx)
-        out, cs = controller_step(
+        return controller_step(
             cp,
             cs,
             gap_seen,
@@ -137,6 +136,10 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
             condition,
             structure.follower_stopper_variant,
         )
+
+    def sub(_, carry):
+        dx, v, force, th_a, w_a, th_b, w_b, cs = carry
+        out, cs = control(cs, dx, v, th_a, w_a, th_b, w_b)
         push, k_f, b_f = foot_a
         th_a, w_a = pedal_step(
             acc_p,
@@ -181,21 +184,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     )
     # The recorded controller signals: the controller's view at the end of the step (one more
     # evaluation, its state update discarded), so the fast loop carries no outputs.
-    gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 - dx)
-    out, _ = controller_step(
-        cp,
-        cs,
-        gap_seen,
-        v,
-        lead_speed,
-        th_a,
-        w_a,
-        th_b,
-        w_b,
-        h,
-        condition,
-        structure.follower_stopper_variant,
-    )
+    out, _ = control(cs, dx, v, th_a, w_a, th_b, w_b)
     return EgoLoopOut(
         dx,
         v,
