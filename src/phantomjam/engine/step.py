@@ -1,12 +1,13 @@
 """The pure step: ``step(structure, params, state, inputs, noise) -> (state, ego_signals)``.
 
 One traffic step of dt = params.dt_s (Treiber's ballistic update for every car), inside which
-the ego's own loop — powertrain now, pedals and controller later — runs ``ego_substeps`` times
-at dt/ego_substeps with the traffic held (zero-order hold), as a control loader runs at 1 kHz
-beside a slower traffic simulation. ``structure`` is static (shapes and model choices);
-``params``, ``state`` and ``inputs`` are arrays, so new values never recompile. ``noise`` is the
-step's standard-normal draws (one per vehicle): randomness enters as an input, so the step is
-a deterministic function and a caller (the scanned session, a live loop) owns the generator.
+the ego's own loop (phantomjam.engine.ego: the car, or the controller, feet, pedals and car)
+runs ``ego_substeps`` times at dt/ego_substeps with the traffic held (zero-order hold), as a
+control loader runs at 1 kHz beside a slower traffic simulation. ``structure`` is static
+(shapes and model choices); ``params``, ``state`` and ``inputs`` are arrays, so new values never
+recompile. ``noise`` is the step's standard-normal draws (one per vehicle): randomness enters as
+an input, so the step is a deterministic function and a caller (the scanned session, a live
+loop) owns the generator.
 """
 
 from __future__ import annotations
