@@ -34,15 +34,16 @@ from phantomjam.engine.state import EgoInputs, State
 from phantomjam.pedal.dynamics import pedal_step
 
 
-class EgoLoopOut(NamedTuple):
-    dx_m: jnp.ndarray
+class EgoSignals(NamedTuple):
+    """Ego signals of one traffic step (state at its start, inputs and controller during it),
+    recorded at the full traffic rate. Controller signals are NaN with ``ego.condition =
+    "direct"``."""
+
     speed_mps: jnp.ndarray
-    drive_force_n: jnp.ndarray
-    pedal_angle_rad: jnp.ndarray  # (2,) accelerator, brake
-    pedal_rate_rps: jnp.ndarray
-    controller: object
-    accel_pedal: jnp.ndarray  # the positions that reached the car, last substep
+    gap_m: jnp.ndarray
+    accel_pedal: jnp.ndarray  # positions that reached the car (0–1)
     brake_pedal: jnp.ndarray
+    drive_force_n: jnp.ndarray  # powertrain force at the end of the step
     v_cmd_mps: jnp.ndarray
     accel_pedal_ideal: jnp.ndarray
     brake_pedal_ideal: jnp.ndarray
@@ -51,7 +52,18 @@ class EgoLoopOut(NamedTuple):
     accel_pedal_stiffness: jnp.ndarray
     failure_active: jnp.ndarray
     driver_in_control: jnp.ndarray
+
+
+class EgoLoopOut(NamedTuple):
+    """The ego's state after the fast loop, and the step's recorded signals."""
+
+    dx_m: jnp.ndarray
+    speed_mps: jnp.ndarray
+    pedal_angle_rad: jnp.ndarray  # (2,) accelerator, brake
+    pedal_rate_rps: jnp.ndarray
+    controller: object
     taken_over: jnp.ndarray
+    signals: EgoSignals
 
 
 def _car_substep(vp, force, accel_pedal, brake_pedal, v, h):
@@ -76,25 +88,12 @@ def direct_loop(structure: Structure, params: Params, state: State, inputs: EgoI
         0, structure.ego_substeps, sub, (jnp.zeros_like(v0), v0, state.drive_force_n)
     )
     nan = jnp.full_like(v0, jnp.nan)
-    return EgoLoopOut(
-        dx,
-        v,
-        force,
-        state.pedal_angle_rad,
-        state.pedal_rate_rps,
-        state.controller,
-        inputs.accel_pedal,
-        inputs.brake_pedal,
-        nan,
-        nan,
-        nan,
-        nan,
-        nan,
-        nan,
-        jnp.zeros((), bool),
-        jnp.ones((), bool),
-        state.taken_over,
-    )
+    signals = EgoSignals(
+        v0, state.gap_m[0], inputs.accel_pedal, inputs.brake_pedal, force,
+        nan, nan, nan, nan, nan, nan, jnp.zeros((), bool), jnp.ones((), bool),
+    )  # fmt: skip
+    return EgoLoopOut(dx, v, state.pedal_angle_rad, state.pedal_rate_rps, state.controller,
+                      state.taken_over, signals)  # fmt: skip
 
 
 def active_loop(structure: Structure, params: Params, state: State, intent: EgoInputs):
@@ -185,25 +184,13 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     # The recorded controller signals: the controller's view at the end of the step (one more
     # evaluation, its state update discarded), so the fast loop carries no outputs.
     out, _ = control(cs, dx, v, th_a, w_a, th_b, w_b)
-    return EgoLoopOut(
-        dx,
-        v,
-        force,
-        jnp.stack([th_a, th_b]),
-        jnp.stack([w_a, w_b]),
-        cs,
-        th_a / acc_p.max_angle_rad,
-        th_b / brk_p.max_angle_rad,
-        out.v_cmd_mps,
-        out.accel_ideal,
-        out.brake_ideal,
-        out.accel_force_n,
-        out.brake_force_n,
-        out.accel_stiffness_npr,
-        failing,
-        feet_on,
-        taken_over,
-    )
+    signals = EgoSignals(
+        v0, gap0, th_a / acc_p.max_angle_rad, th_b / brk_p.max_angle_rad, force,
+        out.v_cmd_mps, out.accel_ideal, out.brake_ideal, out.accel_force_n, out.brake_force_n,
+        out.accel_stiffness_npr, failing, feet_on,
+    )  # fmt: skip
+    return EgoLoopOut(dx, v, jnp.stack([th_a, th_b]), jnp.stack([w_a, w_b]), cs, taken_over,
+                      signals)  # fmt: skip
 
 
 def ego_loop(structure: Structure, params: Params, state: State, inputs: EgoInputs) -> EgoLoopOut:

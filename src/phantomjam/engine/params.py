@@ -7,6 +7,7 @@ import dataclasses
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -246,8 +247,6 @@ def initial_positions(scenario: Scenario) -> np.ndarray:
 
 def stack(trees: list) -> object:
     """Stack equally structured parameter trees along a new leading (batch) axis."""
-    import jax
-
     return jax.tree.map(lambda *xs: np.stack(xs), *trees)
 
 

@@ -1,8 +1,7 @@
 """A session as one ``lax.scan`` over time, and a batch of sessions as one ``vmap`` of it.
 
-The scan is nested: an outer scan over traffic recording intervals and an inner scan over the
-traffic steps of one interval, so that traffic is recorded at its own rate while the ego's
-signals come back at every step. With ``record=False`` nothing but the final state comes back
+The scan is nested (see :func:`run`), so that traffic is recorded at its own rate while the
+ego's signals come back at every step. With ``record=False`` nothing but the final state comes back
 (sweeps that need only the tracked jam and collision measures).
 """
 
@@ -15,9 +14,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from phantomjam.engine.ego import EgoSignals
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import EgoInputs, State
-from phantomjam.engine.step import EgoSignals, noise_draws, step
+from phantomjam.engine.step import noise_draws, step
 
 Policy = Callable[[Structure, Params, State], tuple[EgoInputs, State]]
 

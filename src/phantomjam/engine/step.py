@@ -12,8 +12,6 @@ loop) owns the generator.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
@@ -22,25 +20,6 @@ from phantomjam.engine.ego import ego_loop
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import EgoInputs, State
 from phantomjam.traffic.models import accel
-
-
-class EgoSignals(NamedTuple):
-    """Ego signals of one step (state at its start, inputs and controller during it), recorded
-    at the full traffic rate. Controller signals are NaN with ``ego.condition = "direct"``."""
-
-    speed_mps: jnp.ndarray
-    gap_m: jnp.ndarray
-    accel_pedal: jnp.ndarray  # positions that reached the car (0–1)
-    brake_pedal: jnp.ndarray
-    drive_force_n: jnp.ndarray
-    v_cmd_mps: jnp.ndarray
-    accel_pedal_ideal: jnp.ndarray
-    brake_pedal_ideal: jnp.ndarray
-    accel_pedal_force_n: jnp.ndarray
-    brake_pedal_force_n: jnp.ndarray
-    accel_pedal_stiffness: jnp.ndarray
-    failure_active: jnp.ndarray
-    driver_in_control: jnp.ndarray
 
 
 def noise_draws(key_data, steps, vehicles: int, dtype=jnp.float32):
@@ -83,9 +62,10 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         # After the failure, the driver has regained control at their first brake press (5 %
         # of the travel, with a foot on the pedal); the session ends end_after_control_s
         # later. Nothing is tracked after the end.
-        braking = ego.driver_in_control & (ego.brake_pedal > 0.05)
+        sig = ego.signals
+        braking = sig.driver_in_control & (sig.brake_pedal > 0.05)
         regained = jnp.where(
-            jnp.isinf(state.control_regained_s) & ego.failure_active & braking,
+            jnp.isinf(state.control_regained_s) & sig.failure_active & braking,
             t_new,
             state.control_regained_s,
         )
@@ -107,7 +87,7 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         accel_mps2=a_eff,
         noise_mps2=noise,
         key=state.key,
-        drive_force_n=ego.drive_force_n,
+        drive_force_n=ego.signals.drive_force_n,
         pedal_angle_rad=ego.pedal_angle_rad,
         pedal_rate_rps=ego.pedal_rate_rps,
         controller=ego.controller,
@@ -119,18 +99,4 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         first_collision_s=first_collision,
         last_standstill_s=jnp.where(standing, t_new, state.last_standstill_s),
     )
-    return new, EgoSignals(
-        state.speed_mps[0],
-        gap[0],
-        ego.accel_pedal,
-        ego.brake_pedal,
-        ego.drive_force_n,
-        ego.v_cmd_mps,
-        ego.accel_pedal_ideal,
-        ego.brake_pedal_ideal,
-        ego.accel_pedal_force_n,
-        ego.brake_pedal_force_n,
-        ego.accel_pedal_stiffness,
-        ego.failure_active,
-        ego.driver_in_control,
-    )
+    return new, ego.signals

@@ -33,8 +33,7 @@ def accelerator_steps(base: Scenario | None = None, duration_s: float = 30.0):
     out = {}
     for level in ACCEL_STEPS:
         pedals = (np.full(sc.time.steps, level), np.zeros(sc.time.steps))
-        rec = simulate(sc, pedals=pedals)
-        out[level] = rec
+        out[level] = simulate(sc, pedals=pedals)
     return out
 
 
