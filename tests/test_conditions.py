@@ -91,10 +91,11 @@ def test_direct_condition_records_no_controller():
 
 
 def test_pressing_the_brake_overrides_the_automation():
-    """With an (interim) driver who steps in once their own intent asks for 0.3 of the brake,
-    the brake press after the failure overrides the automation for good: the driver is in
-    control from then on, the takeover time is recorded and the end rule cuts the session."""
-    r = simulate(condition("automated", "ego.human.takeover_brake=0.3"))
+    """With a supervising driver who takes over below a time-to-collision of 2.5 s (2 s out of
+    the loop), the brake press after the failure overrides the automation for good: the driver
+    is in control from then on, the takeover time is recorded and the end rule cuts the
+    session."""
+    r = simulate(condition("automated", "ego.human.takeover_ttc_s=2.5"))
     s = r.summary
     assert s.control_regained_s is not None and 480 < s.control_regained_s < 490
     t, in_control = r.time_s, r.ego["driver_in_control"]

@@ -1,4 +1,4 @@
-"""Command line: ``phantomjam simulate`` and ``phantomjam plot``.
+"""Command line: ``phantomjam study | report | simulate | plot | calibrate``.
 
 Exit codes: 0 success, 2 bad input (a config field, a file), with a message that names it.
 """
@@ -31,6 +31,45 @@ SeedOpt = Annotated[int | None, typer.Option("--seed", help="Seed of every rando
 def _fail(message: str) -> typer.Exit:
     typer.echo(f"error: {message}", err=True)
     return typer.Exit(code=2)
+
+
+@app.command()
+def study(
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    participants: Annotated[
+        int | None, typer.Option("--participants", help="Participants (default 24).")
+    ] = None,
+    seed: SeedOpt = None,
+    out: Annotated[Path, typer.Option("--out", help="Study folder.")] = Path("out/study"),
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+) -> None:
+    """Run the seed's experiment: every participant in every condition, then the metrics,
+    statistics, the seed's findings beside this run's, and report.html."""
+    from phantomjam.study import load_study_config, run_study
+
+    try:
+        cfg = load_study_config(config, set_ or [], participants=participants, seed=seed)
+    except ConfigError as e:
+        raise _fail(str(e)) from None
+    start = time.perf_counter()
+    try:
+        run_study(cfg, out, progress=progress, echo=typer.echo)
+    except (ConfigError, RecordingError) as e:
+        raise _fail(str(e)) from None
+    typer.echo(f"study done in {time.perf_counter() - start:.1f} s")
+
+
+@app.command()
+def report(directory: Annotated[Path, typer.Argument(help="A study folder.")]) -> None:
+    """Rebuild metrics, statistics and report.html of a study folder from its saved runs,
+    without simulating."""
+    from phantomjam.study import analyse
+
+    try:
+        analyse(directory, echo=typer.echo)
+    except (ConfigError, RecordingError) as e:
+        raise _fail(str(e)) from None
 
 
 @app.command()

@@ -176,13 +176,22 @@ class HumanDriver(_Section):
         300.0, ge=0, le=1e4, description="Foot's stiffness around the intended angle [N/rad]."
     )
     foot_damping_nspr: float = Field(5.0, ge=0, le=1e3, description="Foot damping [N·s/rad].")
-    takeover_brake: float | None = Field(
+    takeover_ttc_s: float | None = Field(
         None,
         gt=0,
-        le=1,
-        description="In 'automated': the driver steps in (foot on the brake, overriding the"
-        " automation for good) once their own intent asks for at least this brake position;"
-        " None: nobody overrides. An interim supervisor until the virtual participants.",
+        le=20,
+        description="In 'automated', the supervising driver perceives a hazard when the"
+        " time-to-collision gap/(v − v_lead) falls below this [s] and then takes over (foot on"
+        " the brake, overriding the automation for good); None: nobody takes over. Drivers start"
+        " braking at TTC ≈ 3–5 s and judge < 1.5–2 s critical (Van der Horst 1990).",
+    )
+    supervision_reaction_s: float = Field(
+        2.0,
+        ge=0,
+        le=10,
+        description="Out-of-the-loop reaction time of the supervising driver, from the hazard"
+        " to the brake press [s] (ACC takeover studies ≈ 1.5–2.5 s; Green 2000's in-the-loop"
+        " 0.7–1.5 s is the car-following reaction_time_s).",
     )
     time_headway_s: float | None = Field(None, gt=0, le=10, description="T [s]; default traffic.")
     max_accel_mps2: float | None = Field(

@@ -9,6 +9,7 @@ Every file is written to a temporary name and renamed, so a failed write leaves 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -83,7 +84,7 @@ class Recording:
         last = float(final.last_standstill_s)
         first = float(final.first_collision_s)
         regained, end = float(final.control_regained_s), float(final.session_end_s)
-        ends_early = end < scenario.time.duration_s
+        ends_early = end < scenario.time.duration_s - 0.5 * dt
         summary = Summary(
             control_regained_s=None if math.isinf(regained) else regained,
             session_end_s=end if ends_early else None,
@@ -113,7 +114,8 @@ class Recording:
         ego_signals = {k: np.asarray(v) for k, v in ego._asdict().items()}
         for k in _BOOL_SIGNALS:
             ego_signals[k] = ego_signals[k].astype(bool)
-        if ends_early:  # the end rule cut the session: keep what happened before its end
+        if time_s.size and time_s[-1] >= end - 0.5 * dt:
+            # the end rule cut the session, or a batch ran past its duration: keep its own part
             keep, keep_t = time_s < end, traffic_time_s < end
             time_s, traffic_time_s = time_s[keep], traffic_time_s[keep_t]
             ego_signals = {k: x[keep] for k, x in ego_signals.items()}
@@ -199,7 +201,14 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def _atomic_parquet(df: pd.DataFrame, path: Path) -> None:
-    _atomic(path, lambda tmp: pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp))
+    # Dictionary encoding does not pay on float signals (files were larger and 6× slower to
+    # write); zstd gives the smallest files at about the speed of snappy.
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    _atomic(path, lambda tmp: pq.write_table(table, tmp, compression="zstd", use_dictionary=False))
+
+
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)  # read the process's umask (set it back at once)
 
 
 def _atomic(path: Path, write) -> None:
@@ -207,6 +216,7 @@ def _atomic(path: Path, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -235,6 +245,20 @@ def _read_parquet(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
     return df
 
 
+def read_csv(path: str | Path, columns: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Read a CSV table; a missing or unreadable file, or a missing column, is named."""
+    try:
+        df = pd.read_csv(path)
+    except FileNotFoundError:
+        raise RecordingError(f"{path} is missing") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise RecordingError(f"{path} is corrupted: {e}") from None
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise RecordingError(f"{path} lacks columns {', '.join(missing)}")
+    return df
+
+
 def _version() -> str:
     try:
         return metadata.version("phantomjam")
@@ -242,6 +266,7 @@ def _version() -> str:
         return "unknown"
 
 
+@functools.cache
 def _git_revision() -> str | None:
     try:
         out = subprocess.run(

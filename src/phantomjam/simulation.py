@@ -29,7 +29,7 @@ def _inputs(pedals, steps: int) -> EgoInputs | None:
     accel, brake = (np.asarray(p, dtype=np.float32) for p in pedals)
     if accel.shape[-1] != steps or brake.shape[-1] != steps:
         raise ValueError(f"open-loop pedal sequences need {steps} samples (one per step)")
-    return EgoInputs(accel, brake)
+    return EgoInputs(accel, brake, np.zeros(accel.shape, dtype=bool))
 
 
 def simulate(scenario: Scenario, record: bool = True, pedals=None) -> Recording:

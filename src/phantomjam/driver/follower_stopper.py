@@ -29,4 +29,4 @@ def follower_stopper_policy(structure, params, state):
     )
     wish = jnp.maximum((v_cmd - v) / fs.tracking_time_s, -params.vehicle.max_brake_decel_mps2)
     accel_pedal, brake_pedal = pedals_for_accel(params.vehicle, wish, v)
-    return EgoInputs(accel_pedal, brake_pedal), state
+    return EgoInputs(accel_pedal, brake_pedal, jnp.zeros((), bool)), state

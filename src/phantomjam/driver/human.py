@@ -4,6 +4,12 @@ the pedals through the driver's internal (steady-state) model of the car.
 Delay as in Treiber, Kesting & Helbing's Human Driver Model (Physica A 360, 2006): the intent
 at t uses the gap, speeds and leader acceleration perceived at t − T_r. The pedal mapping is
 :func:`phantomjam.vehicle.pedals_for_accel` at the current speed.
+
+Supervision (``automated``, feet off the pedals): the driver monitors the time-to-collision
+gap/(v − v_lead) and takes over when it falls below ``ego.human.takeover_ttc_s``; the hazard is
+acted on ``ego.human.supervision_reaction_s`` after it appeared (out of the loop, longer than
+the car-following delay). The takeover flag is raised on the observation of that long ago,
+written without a division so that v = v_lead is no special case.
 """
 
 from __future__ import annotations
@@ -26,4 +32,8 @@ def human_policy(structure, params, state):
     wish = accel(structure.human_model, gap, v, vl, al, params.human.car_following)
     wish = jnp.maximum(wish, -params.vehicle.max_brake_decel_mps2)
     accel_pedal, brake_pedal = pedals_for_accel(params.vehicle, wish, state.speed_mps[0])
-    return EgoInputs(accel_pedal, brake_pedal), state._replace(memory=memory)
+    watched = memory[(state.step - params.human.supervision_steps) % slots]
+    closing = watched[1] - watched[2]
+    ttc = params.human.takeover_ttc_s
+    hazard = (ttc > 0.0) & (closing > 0.0) & (watched[0] < ttc * closing)
+    return EgoInputs(accel_pedal, brake_pedal, hazard), state._replace(memory=memory)

@@ -13,11 +13,10 @@ Two forms, chosen by ``structure.active_pedals``:
 Interim foot (until the virtual participants): when the driver intends to press a pedal, the
 foot pushes with the force the normal pedal needs at the intended angle, F0 + K·θ_int, plus a
 spring-damper K_f·(θ_int − θ) − b_f·θ̇ around it; otherwise it is off that pedal. In
-``automated`` the feet are off both pedals (nobody overrides yet: the supervisor and its
-takeover model come with the virtual participants). The override itself is here: with
-``ego.human.takeover_brake`` set, a driver whose own intent asks for that much brake puts the
-foot down, and pressing the brake overrides the automation for the rest of the session (the
-seed's takeover): both pedals are then the manual ones.
+``automated`` the feet are off both pedals until the driver takes over (``EgoInputs.takeover``,
+from the driver's supervision, phantomjam.driver.human); from then on the automation is
+overridden for the rest of the session (the seed's takeover): both pedals are the manual ones
+and the driver's own intent drives them.
 """
 
 from __future__ import annotations
@@ -105,7 +104,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     failing = t0 >= ec.failure_time_s
     gap0, lead_speed = state.gap_m[0], state.speed_mps[-1]
     automated = ec.condition == AUTOMATED
-    taken_over = state.taken_over | (automated & (intent.brake_pedal >= ec.takeover_brake))
+    taken_over = state.taken_over | (automated & intent.takeover)
     feet_on = ~automated | taken_over
     condition = jnp.where(automated & taken_over, MANUAL, ec.condition)
     intended = (intent.accel_pedal * acc_p.max_angle_rad, intent.brake_pedal * brk_p.max_angle_rad)
@@ -119,8 +118,13 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
 
     foot_a, foot_b = foot(acc_p, intended[0]), foot(brk_p, intended[1])
 
-    def control(cs, dx, v, th_a, w_a, th_b, w_b):
-        gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 - dx)
+    def control(cs, elapsed, dx, v, th_a, w_a, th_b, w_b):
+        # The gap at the fast rate: the leader moves on at its speed (its speed held over the
+        # traffic step), the ego by its own integrated motion. Holding the leader's *position*
+        # instead would make the gap a 10 Hz sawtooth (0.5 m a step at 5 m/s), which the
+        # FollowerStopper turns into v_cmd jumps of several m/s and the PIDs' derivative into
+        # brake kicks at every traffic step.
+        gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 + lead_speed * elapsed - dx)
         return controller_step(
             cp,
             cs,
@@ -136,9 +140,9 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
             structure.follower_stopper_variant,
         )
 
-    def sub(_, carry):
+    def sub(i, carry):
         dx, v, force, th_a, w_a, th_b, w_b, cs = carry
-        out, cs = control(cs, dx, v, th_a, w_a, th_b, w_b)
+        out, cs = control(cs, i * h, dx, v, th_a, w_a, th_b, w_b)
         push, k_f, b_f = foot_a
         th_a, w_a = pedal_step(
             acc_p,
@@ -183,7 +187,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     )
     # The recorded controller signals: the controller's view at the end of the step (one more
     # evaluation, its state update discarded), so the fast loop carries no outputs.
-    out, _ = control(cs, dx, v, th_a, w_a, th_b, w_b)
+    out, _ = control(cs, params.dt_s, dx, v, th_a, w_a, th_b, w_b)
     signals = EgoSignals(
         v0, gap0, th_a / acc_p.max_angle_rad, th_b / brk_p.max_angle_rad, force,
         out.v_cmd_mps, out.accel_ideal, out.brake_ideal, out.accel_force_n, out.brake_force_n,

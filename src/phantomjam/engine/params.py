@@ -64,6 +64,8 @@ class HumanParams(NamedTuple):
 
     reaction_steps: jnp.ndarray
     car_following: CarFollowing
+    supervision_steps: jnp.ndarray  # out-of-the-loop reaction time in steps
+    takeover_ttc_s: jnp.ndarray  # hazard threshold on time-to-collision (0: never)
 
 
 class FollowerStopperParams(NamedTuple):
@@ -79,7 +81,6 @@ class EgoControlParams(NamedTuple):
     controller: SharedControlParams
     foot_stiffness_npr: jnp.ndarray
     foot_damping_nspr: jnp.ndarray
-    takeover_brake: jnp.ndarray  # brake intent at which the driver overrides (inf: never)
     failure_time_s: jnp.ndarray  # inf when no failure (or in manual)
     fed_gap_m: jnp.ndarray
     end_after_control_s: jnp.ndarray
@@ -110,7 +111,7 @@ def structure_of(scenario: Scenario) -> Structure:
         active_pedals=scenario.ego.condition != "direct",
         follower_stopper_variant=scenario.ego.follower_stopper.variant,
         ego_substeps=scenario.ego_substeps,
-        delay_slots=reaction_steps(scenario) + 1,
+        delay_slots=max(reaction_steps(scenario), supervision_steps(scenario)) + 1,
         steps=t.steps,
         steps_per_record=t.steps_per_record,
     )
@@ -118,6 +119,10 @@ def structure_of(scenario: Scenario) -> Structure:
 
 def reaction_steps(scenario: Scenario) -> int:
     return round(scenario.ego.human.reaction_time_s / scenario.time.dt_s)
+
+
+def supervision_steps(scenario: Scenario) -> int:
+    return round(scenario.ego.human.supervision_reaction_s / scenario.time.dt_s)
 
 
 def params_of(scenario: Scenario) -> Params:
@@ -161,6 +166,8 @@ def params_of(scenario: Scenario) -> Params:
             delta=f32(tr.delta),
             coolness=f32(tr.coolness),
         ),
+        supervision_steps=np.int32(supervision_steps(scenario)),
+        takeover_ttc_s=f32(hu.takeover_ttc_s or 0.0),
     )
     fs = scenario.ego.follower_stopper
     follower = FollowerStopperParams(
@@ -212,9 +219,6 @@ def ego_control_params(scenario: Scenario) -> EgoControlParams:
         controller=controller,
         foot_stiffness_npr=f32(ego.human.foot_stiffness_npr),
         foot_damping_nspr=f32(ego.human.foot_damping_nspr),
-        takeover_brake=f32(
-            np.inf if ego.human.takeover_brake is None else ego.human.takeover_brake
-        ),
         failure_time_s=f32(ego.failure.time_s if fails else np.inf),
         fed_gap_m=f32(ego.failure.fed_gap_m),
         end_after_control_s=f32(ego.failure.end_after_control_s),
@@ -259,13 +263,18 @@ def check_same_structure(structures: list[Structure]) -> Structure:
                 for f in dataclasses.fields(s)
                 if getattr(s, f.name) != getattr(first, f.name)
             ]
-            # Runs with another reaction delay only need a longer buffer: take the longest.
-            if set(diff) == {"delay_slots"}:
+            # Runs with another reaction delay only need a longer buffer, shorter runs end
+            # inside the longest one (each is tracked and recorded up to its own end).
+            if set(diff) <= {"delay_slots", "steps"}:
                 continue
             raise ValueError(
                 f"batched scenarios must share {', '.join(diff)} (run {i} differs from run 0)"
             )
-    return dataclasses.replace(first, delay_slots=max(s.delay_slots for s in structures))
+    return dataclasses.replace(
+        first,
+        delay_slots=max(s.delay_slots for s in structures),
+        steps=max(s.steps for s in structures),
+    )
 
 
 __all__ = [

@@ -30,7 +30,9 @@ class State(NamedTuple):
     controller: ControllerState  # the shared controller's PID states
     taken_over: jnp.ndarray  # bool: the driver has overridden the automation
     control_regained_s: jnp.ndarray  # first brake press after the failure onset, or inf
-    session_end_s: jnp.ndarray  # inf until control is regained; then + end_after_control_s
+    session_end_s: (
+        jnp.ndarray
+    )  # the run's duration; once control is regained, at most that + end_after_control_s
     memory: jnp.ndarray  # (delay_slots, 4) ego driver's perceived (gap, v, v_lead, a_lead)
     collided: jnp.ndarray  # (N,) bool: this vehicle's gap has been < 0
     first_collision_s: jnp.ndarray  # time of the first gap < 0, or inf
@@ -38,10 +40,12 @@ class State(NamedTuple):
 
 
 class EgoInputs(NamedTuple):
-    """What comes into the ego from outside each step: two pedal positions in [0, 1]."""
+    """What comes into the ego from outside each step: two pedal positions in [0, 1] and
+    whether the driver takes over from the automation now (``automated`` only)."""
 
     accel_pedal: jnp.ndarray
     brake_pedal: jnp.ndarray
+    takeover: jnp.ndarray
 
 
 def initial_state(scenario: Scenario, structure: Structure) -> State:
@@ -69,7 +73,7 @@ def initial_state(scenario: Scenario, structure: Structure) -> State:
         controller=jax.tree.map(np.asarray, controller_init()),
         taken_over=np.bool_(False),
         control_regained_s=f32(np.inf),
-        session_end_s=f32(np.inf),
+        session_end_s=f32(scenario.time.duration_s),
         memory=np.tile(obs, (structure.delay_slots, 1)),
         collided=np.zeros(n, dtype=bool),
         first_collision_s=f32(np.inf),

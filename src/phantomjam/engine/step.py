@@ -46,7 +46,10 @@ def traffic_accel(structure: Structure, params: Params, state: State, gap, xi):
 
 def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, noise):
     """Advance the ring by one traffic step; ``noise`` is (N,) standard normals."""
-    inputs = EgoInputs(*(jnp.clip(x, 0.0, 1.0) for x in inputs))
+    inputs = inputs._replace(
+        accel_pedal=jnp.clip(inputs.accel_pedal, 0.0, 1.0),
+        brake_pedal=jnp.clip(inputs.brake_pedal, 0.0, 1.0),
+    )
     gap = state.gap_m
     a_cmd, noise = traffic_accel(structure, params, state, gap, noise)
     dx, v_new, a_eff = kinematics.ballistic(state.speed_mps, a_cmd, params.dt_s)
@@ -69,10 +72,13 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
             t_new,
             state.control_regained_s,
         )
-        session_end = regained + params.ego_control.end_after_control_s
-        running = t_new <= state.session_end_s
-    else:  # no controller, no failure: the session runs to its end
-        regained, session_end, running = state.control_regained_s, state.session_end_s, True
+        session_end = jnp.minimum(
+            regained + params.ego_control.end_after_control_s, state.session_end_s
+        )
+    else:  # no controller, no failure: the session runs to its duration
+        regained, session_end = state.control_regained_s, state.session_end_s
+    # A run in a batch of longer runs stops being tracked at its own end.
+    running = t_new <= state.session_end_s + 0.5 * params.dt_s
     hit = (gap_new < 0.0) & running
     first_collision = jnp.where(
         jnp.isinf(state.first_collision_s) & hit.any(), t_new, state.first_collision_s

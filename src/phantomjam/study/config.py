@@ -1,0 +1,256 @@
+"""The study's configuration (seed §III.1, App. C–D; MODEL.md §7), validated at the edge.
+
+A :class:`StudyConfig` says who drives (the population), in which conditions and orders, for how
+long, how the recordings become metrics and which statistics compare them. The base scenario is
+a :class:`phantomjam.config.Scenario` given as a ``[scenario]`` table; each session then sets
+the ego's condition, the failure, the session length, the participant's drawn parameters and
+the seed on top of it. Errors name the field (``population.ego.human.reaction_time_s.high``)
+and its allowed range, exactly as the scenario's do.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
+
+from phantomjam.config import (
+    ConfigError,
+    Scenario,
+    _Section,
+    apply_overrides,
+    build,
+    read_toml,
+)
+
+Condition = Literal["manual", "haptic", "automated"]
+
+
+class Distribution(_Section):
+    """One participant parameter's distribution: ``fixed`` (value), ``uniform`` (low…high) or
+    ``normal`` (mean, sd; clipped to low…high when given)."""
+
+    dist: Literal["fixed", "uniform", "normal"] = "uniform"
+    value: float | None = None
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    sd: float | None = Field(None, ge=0)
+    source: str = Field("", description="Where the distribution comes from.")
+
+    @model_validator(mode="after")
+    def _complete(self) -> Distribution:
+        need = {"fixed": ("value",), "uniform": ("low", "high"), "normal": ("mean", "sd")}
+        missing = [k for k in need[self.dist] if getattr(self, k) is None]
+        if missing:
+            raise ValueError(f"dist = {self.dist!r} needs {', '.join(missing)}")
+        if self.low is not None and self.high is not None and self.low > self.high:
+            raise ValueError(f"low ({self.low}) must not exceed high ({self.high})")
+        return self
+
+    def draw(self, rng) -> float:
+        if self.dist == "fixed":
+            return float(self.value)
+        if self.dist == "uniform":
+            return float(rng.uniform(self.low, self.high))
+        x = float(rng.normal(self.mean, self.sd))
+        lo = -float("inf") if self.low is None else self.low
+        hi = float("inf") if self.high is None else self.high
+        return min(max(x, lo), hi)
+
+
+def _dist(source: str, **kw) -> Distribution:
+    return Distribution(source=source, **kw)
+
+
+# The interim participants: the human-like ego of the core issue (a delayed car-following
+# intent through the interim foot and supervisor), its parameters drawn per participant.
+# Keys are dotted scenario fields. Sources in each entry.
+DEFAULT_POPULATION: dict[str, Distribution] = {
+    "ego.human.reaction_time_s": _dist(
+        "Green 2000: expected braking reaction 0.7–1.5 s; narrowed around the core issue's 1.0 s",
+        low=0.8,
+        high=1.2,
+    ),
+    "ego.human.time_headway_s": _dist(
+        "ACC/IDM human headways ≈ 1–1.5 s (Treiber & Kesting 2013, Table 11.2)", low=1.0, high=1.4
+    ),
+    "ego.human.foot_stiffness_npr": _dist(
+        "Abbink et al. 2011: relaxed to stiff ankle-foot at the pedal, order 10² N/rad",
+        low=200.0,
+        high=400.0,
+    ),
+    "ego.human.takeover_ttc_s": _dist(
+        "time-to-collision at which a supervising driver sees a hazard: braking onsets at"
+        " TTC ≈ 3–5 s, < 1.5–2 s judged critical (Van der Horst 1990)",
+        low=2.0,
+        high=3.5,
+    ),
+    "ego.human.supervision_reaction_s": _dist(
+        "out-of-the-loop takeover reaction time, ACC and automation-failure studies ≈ 1.5–2.5 s",
+        low=1.5,
+        high=2.5,
+    ),
+}
+
+
+class Session(_Section):
+    """The protocol's clock (seed §III.1): 8-minute sessions; in haptic and automated a silent
+    failure at their end, after which the session runs until the driver has regained control."""
+
+    duration_s: float = Field(480.0, gt=0, le=7200, description="Session length [s]. Seed: 480 s.")
+    failure_time_s: float | None = Field(
+        None, gt=0, description="Failure onset in haptic and automated [s]; default duration_s."
+    )
+    after_failure_cap_s: float = Field(
+        60.0,
+        gt=0,
+        le=3600,
+        description="Hard cap on the time after the failure [s]: the session ends at "
+        "failure + this at the latest.",
+    )
+    end_after_control_s: float = Field(
+        10.0, ge=0, le=600, description="Session end this long after the driver regained control."
+    )
+
+    @property
+    def failure_s(self) -> float:
+        return self.duration_s if self.failure_time_s is None else self.failure_time_s
+
+
+class Transient(_Section):
+    """The transient cut (seed App. D): each run's first time the gap stops decreasing; the
+    study cut is the largest over runs, rounded up to ``round_to_s`` (seed: 70.8 s → 75 s)."""
+
+    cut_s: float | None = Field(
+        None, ge=0, description="A fixed cut [s] instead of the rule (None: the rule)."
+    )
+    round_to_s: float = Field(5.0, gt=0, le=600, description="Rounding of the study cut [s].")
+    min_drop_m: float = Field(
+        0.05,
+        ge=0,
+        le=100,
+        description="A gap minimum counts once the gap has risen this much above it [m] (guards"
+        " the rule against rounding-level wiggles; findpeaks' prominence).",
+    )
+
+
+class MetricParams(_Section):
+    """Explicit parameters of the metrics (seed App. C; MATLAB's smoothdata heuristic cannot be
+    reproduced, so its window is a parameter)."""
+
+    standstill_mps: float = Field(
+        0.1, ge=0, le=5, description="A vehicle below this speed stands still [m/s]."
+    )
+    brake_smoothing_s: float = Field(
+        1.0, ge=0, le=60, description="Moving-mean window of the brake signal [s] (0: none)."
+    )
+    brake_min_peak: float = Field(
+        0.02, ge=0, le=1, description="Smallest smoothed brake peak that counts as a press [0–1]."
+    )
+    braking_merge_s: float = Field(
+        5.0, ge=0, le=60, description="Brake peaks within this time form one braking instance [s]."
+    )
+
+
+class Statistics(_Section):
+    """Tests (seed App. D): paired t-tests, McNemar's χ² with continuity correction."""
+
+    mcnemar_exact: bool = Field(False, description="Also the exact binomial McNemar test.")
+    holm: bool = Field(False, description="Holm-corrected p over each metric's comparisons.")
+    alpha: float = Field(0.05, gt=0, lt=1, description="Significance level. Seed: 0.05.")
+
+
+class Acceptance(_Section):
+    """Van der Laan acceptance scale (MODEL.md §7). Virtual participants fill in nothing: with
+    no answers file the report says so."""
+
+    answers_csv: Path | None = Field(
+        None, description="CSV with participant, system, item1…item9 (−2…+2 as on the form)."
+    )
+    sign_vector: Literal["standard", "seed"] = Field(
+        "standard",
+        description="'standard': mirror items 3, 6, 8; 'seed': the seed's vector, which leaves"
+        " item 8 unmirrored.",
+    )
+
+
+class Report(_Section):
+    example_participant: int = Field(
+        1, ge=1, description="Participant whose signals are shown like seed Figs 5–8."
+    )
+
+
+class StudyConfig(_Section):
+    """Everything that defines one run of the experiment."""
+
+    participants: int = Field(24, ge=1, le=10_000, description="Participants. Seed: 24.")
+    conditions: tuple[Condition, ...] = Field(
+        ("manual", "haptic", "automated"), min_length=1, description="Conditions, each once."
+    )
+    order: Literal["balanced", "fixed"] = Field(
+        "balanced",
+        description="'balanced': participant i drives the (i mod k!)-th of all k! orders (for 3"
+        " conditions, 6 orders, 4 participants each at 24); 'fixed': everyone in `conditions`"
+        " order.",
+    )
+    seed: int = Field(0, ge=0, lt=2**31, description="Seed of the population and the sessions.")
+    session: Session = Session()
+    transient: Transient = Transient()
+    metrics: MetricParams = MetricParams()
+    statistics: Statistics = Statistics()
+    acceptance: Acceptance = Acceptance()
+    report: Report = Report()
+    population: dict[str, Distribution] = Field(
+        default_factory=lambda: dict(DEFAULT_POPULATION),
+        description="Participant parameters: dotted scenario field → distribution.",
+    )
+    scenario: dict[str, Any] = Field(
+        default_factory=dict, description="The base scenario (a Scenario table)."
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> StudyConfig:
+        if len(set(self.conditions)) != len(self.conditions):
+            raise ValueError(f"conditions {self.conditions} repeat a condition")
+        if self.report.example_participant > self.participants:
+            raise ValueError(
+                f"report.example_participant = {self.report.example_participant} exceeds "
+                f"participants = {self.participants}"
+            )
+        return self
+
+    def base_scenario(self) -> Scenario:
+        """The ``[scenario]`` table as a validated Scenario (errors say ``scenario.…``)."""
+        try:
+            return build(Scenario, self.scenario)
+        except ConfigError as e:
+            raise ConfigError(
+                str(e).replace("invalid config: ", "invalid config: scenario.")
+            ) from None
+
+
+def load_study_config(
+    config: str | Path | None = None, overrides: list[str] | None = None, **fields: Any
+) -> StudyConfig:
+    """Defaults, then a TOML (or a saved ``study.json``) file, then dotted overrides, then the
+    keyword fields that are not None (the CLI's ``--participants``, ``--seed``)."""
+    data: dict[str, Any] = {}
+    if config is not None:
+        p = Path(config)
+        if p.suffix == ".json":
+            try:
+                data = json.loads(p.read_text(encoding="utf-8"))
+            except FileNotFoundError:
+                raise ConfigError(f"config file {p} does not exist") from None
+            except (json.JSONDecodeError, UnicodeDecodeError) as e:
+                raise ConfigError(f"config file {p} is not valid JSON: {e}") from None
+        else:
+            data = read_toml(p)
+    data = apply_overrides(data, overrides or [])
+    data.update({k: v for k, v in fields.items() if v is not None})
+    cfg = build(StudyConfig, data)
+    cfg.base_scenario()  # fail now, naming the field, not after the first session
+    return cfg

@@ -1,0 +1,268 @@
+"""The seed's metrics (App. C; MODEL.md §7) as pure functions of recorded signals.
+
+They take plain arrays, so they work on a phantomjam recording (:meth:`SessionData.from_recording`),
+on the live browser mode's recordings and on a lab's own data (:meth:`SessionData.from_csv`).
+
+Windows. The *analysis window* is [0, end] with end the failure time (480 s: the seed's
+"a lifetime of 480 s means not solved"), the same in every condition; the *transient cut* c
+(App. D) removes [0, c) from the metrics of driving in the jam. Which metric uses what:
+
+=========================  ===============================  ===================================
+metric                     samples                          definition
+=========================  ===============================  ===================================
+ego_speed_sd_mps           ego, [c, end]                    sample SD of the ego's speed (N−1)
+braking_instances          ego, [c, end]                    peaks of the smoothed brake signal,
+                                                            peaks within the merge time as one
+mean_speed_sd_mps          all vehicles, [c, end]           mean over vehicles of the speed SD
+jam_lifetime_s             all vehicles, [0, end]           last time any vehicle stands still;
+                                                            end = not solved
+jam_solved                 —                                lifetime < end
+throughput_vpm             all vehicles, [0, end]           origin crossings per minute
+mean_speed_mps             all vehicles, [c, end]           mean over vehicles of the mean speed
+min_gap_after_failure_m    ego, [failure, session end]      min bumper gap
+collision                  —                                min_gap_after_failure_m < 0
+=========================  ===============================  ===================================
+
+The seed computes throughput over the whole 8-minute session (count ÷ 8) and the lifetime
+from the start, so neither takes the cut.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import find_peaks
+
+from phantomjam.recording import Recording, RecordingError, read_csv
+from phantomjam.study.config import MetricParams
+
+METRICS = (
+    "ego_speed_sd_mps",
+    "braking_instances",
+    "mean_speed_sd_mps",
+    "jam_lifetime_s",
+    "jam_solved",
+    "throughput_vpm",
+    "mean_speed_mps",
+    "min_gap_after_failure_m",
+    "collision",
+)
+BINARY_METRICS = ("jam_solved", "collision")
+FAILURE_METRICS = ("min_gap_after_failure_m", "collision")
+
+
+@dataclasses.dataclass(frozen=True)
+class SessionData:
+    """What the metrics need from one session.
+
+    ``time_s``, ``speed_mps``, ``gap_m``, ``brake_pedal`` (0–1): the ego, one sample each;
+    ``traffic_time_s`` and ``traffic_speed_mps``, ``traffic_position_m`` of shape
+    (samples, vehicles), the ego included, positions wrapped to [0, ring_length_m).
+    ``failure_time_s`` is None when the session had no failure."""
+
+    time_s: np.ndarray
+    speed_mps: np.ndarray
+    gap_m: np.ndarray
+    brake_pedal: np.ndarray
+    traffic_time_s: np.ndarray
+    traffic_speed_mps: np.ndarray
+    traffic_position_m: np.ndarray
+    ring_length_m: float
+    failure_time_s: float | None
+
+    @classmethod
+    def from_recording(cls, rec: Recording) -> SessionData:
+        f = rec.scenario.ego.failure
+        fails = f.kind != "none" and rec.scenario.ego.condition in ("haptic", "automated")
+        return cls(
+            time_s=rec.time_s,
+            speed_mps=rec.ego["speed_mps"],
+            gap_m=rec.ego["gap_m"],
+            brake_pedal=rec.ego["brake_pedal"],
+            traffic_time_s=rec.traffic_time_s,
+            traffic_speed_mps=rec.traffic["speed_mps"],
+            traffic_position_m=rec.traffic["position_m"],
+            ring_length_m=rec.scenario.ring.length_m,
+            failure_time_s=f.time_s if fails else None,
+        )
+
+    @classmethod
+    def from_csv(
+        cls,
+        ego_csv: str | Path,
+        vehicles_csv: str | Path,
+        ring_length_m: float,
+        failure_time_s: float | None = None,
+    ) -> SessionData:
+        """A lab's data: ``ego_csv`` with time_s, speed_mps, gap_m, brake_pedal;
+        ``vehicles_csv`` long form with time_s, vehicle, speed_mps, position_m (every vehicle at
+        every time). A missing file or column is named."""
+        ego = read_csv(ego_csv, ("time_s", "speed_mps", "gap_m", "brake_pedal"))
+        veh = read_csv(vehicles_csv, ("time_s", "vehicle", "speed_mps", "position_m"))
+        wide = veh.pivot_table(
+            index="time_s", columns="vehicle", values=["speed_mps", "position_m"]
+        )
+        if wide.isna().any().any():
+            raise RecordingError(f"{vehicles_csv} lacks some vehicle at some time")
+        return cls(
+            time_s=ego["time_s"].to_numpy(float),
+            speed_mps=ego["speed_mps"].to_numpy(float),
+            gap_m=ego["gap_m"].to_numpy(float),
+            brake_pedal=ego["brake_pedal"].to_numpy(float),
+            traffic_time_s=wide.index.to_numpy(float),
+            traffic_speed_mps=wide["speed_mps"].to_numpy(float),
+            traffic_position_m=np.mod(wide["position_m"].to_numpy(float), ring_length_m),
+            ring_length_m=float(ring_length_m),
+            failure_time_s=failure_time_s,
+        )
+
+
+# ----------------------------------------------------------------------------- the cut
+
+
+def transient_end_s(time_s, gap_m, min_drop_m: float = 0.05) -> float:
+    """The first time the gap stops decreasing (App. D: the first peak of −gap, MATLAB
+    findpeaks): the first local minimum of the gap that the gap afterwards rises at least
+    ``min_drop_m`` above. NaN if the gap never does."""
+    t, g = np.asarray(time_s, float), np.asarray(gap_m, float)
+    peaks, _ = find_peaks(-g, prominence=(min_drop_m if min_drop_m > 0 else None))
+    return float(t[peaks[0]]) if peaks.size else math.nan
+
+
+def study_cut_s(ends_s, round_to_s: float = 5.0) -> float:
+    """The largest of the runs' transient ends, rounded up to ``round_to_s`` (70.8 → 75 s);
+    runs without one are ignored; 0 if none has one."""
+    ends = np.asarray(ends_s, float)
+    ends = ends[np.isfinite(ends)]
+    if not ends.size:
+        return 0.0
+    return float(math.ceil(round(ends.max() / round_to_s, 9)) * round_to_s)
+
+
+# ----------------------------------------------------------------------------- metrics
+
+
+_EPS_S = 1e-6  # sample times are multiples of dt in float: compare with this slack
+
+
+def _window(t, lo, hi):
+    """Samples in [lo, hi): the end is open, so that a window ending at the failure holds the
+    same samples in a session that ends there and in one that goes on."""
+    t = np.asarray(t, float)
+    return (t >= lo - _EPS_S) & (t < hi - _EPS_S)
+
+
+def speed_sd(speed) -> float:
+    """Sample standard deviation (N − 1, MATLAB's std) [m/s]."""
+    x = np.asarray(speed, float)
+    return float(np.std(x, ddof=1)) if x.size > 1 else math.nan
+
+
+def smooth(signal, window_samples: int):
+    """Centred moving mean over ``window_samples`` (shrinking at the ends, like smoothdata's
+    'movmean'); 1 or less: unchanged."""
+    x = np.asarray(signal, float)
+    w = int(window_samples)
+    if w <= 1 or x.size == 0:
+        return x
+    before, after = (w - 1) // 2, w // 2
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    idx = np.arange(x.size)
+    lo, hi = np.maximum(idx - before, 0), np.minimum(idx + after + 1, x.size)
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def braking_instances(
+    time_s, brake_pedal, smoothing_s: float = 1.0, min_peak: float = 0.02, merge_s: float = 5.0
+) -> int:
+    """Braking instances (App. C): the brake signal smoothed by a moving mean of
+    ``smoothing_s``, its peaks at least ``min_peak`` high, and peaks less than ``merge_s``
+    after the previous peak counted with it as one instance."""
+    t, b = np.asarray(time_s, float), np.asarray(brake_pedal, float)
+    if t.size < 3:
+        return 0
+    dt = float(np.median(np.diff(t)))
+    s = smooth(b, round(smoothing_s / dt) if dt > 0 else 1)
+    # find_peaks skips the ends; pad with zeros so a press at an edge still counts
+    peaks, _ = find_peaks(np.concatenate([[0.0], s, [0.0]]), height=max(min_peak, 1e-12))
+    times = t[peaks - 1]
+    count, last = 0, -math.inf
+    for tp in times:
+        if tp - last >= merge_s:
+            count += 1
+        last = tp
+    return count
+
+
+def jam_lifetime_s(traffic_time_s, traffic_speed_mps, end_s: float, standstill_mps: float = 0.1):
+    """(lifetime, solved): the last time in [0, end_s) at which any vehicle's speed is below
+    ``standstill_mps``; ``end_s`` and not solved if that is the window's last sample."""
+    t = np.asarray(traffic_time_s, float)
+    keep = _window(t, 0.0, end_s)
+    t, v = t[keep], np.asarray(traffic_speed_mps, float)[keep]
+    still = (v < standstill_mps).any(axis=1)
+    if not still.any():
+        return 0.0, True
+    last = int(np.flatnonzero(still)[-1])
+    if last == t.size - 1:
+        return float(end_s), False
+    return float(t[last]), True
+
+
+def throughput_vpm(traffic_time_s, traffic_position_m, ring_length_m, end_s: float) -> float:
+    """Vehicles past the ring's origin per minute over [0, end_s) (App. C): origin crossings,
+    seen as a wrapped position dropping by more than half the ring between samples."""
+    t = np.asarray(traffic_time_s, float)
+    keep = _window(t, 0.0, end_s)
+    pos = np.asarray(traffic_position_m, float)[keep]
+    crossings = int((np.diff(pos, axis=0) < -0.5 * ring_length_m).sum())
+    minutes = (t[keep][-1] - t[keep][0] + _step(t)) / 60.0
+    return crossings / minutes
+
+
+def _step(t) -> float:
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+
+def min_gap_after(time_s, gap_m, failure_time_s: float) -> float:
+    t, g = np.asarray(time_s, float), np.asarray(gap_m, float)
+    after = t >= failure_time_s - _EPS_S
+    return float(g[after].min()) if after.any() else math.nan
+
+
+def session_metrics(s: SessionData, cut_s: float, end_s: float, p: MetricParams) -> dict:
+    """Every metric of one session (see the module's table); the failure metrics are NaN
+    without a failure."""
+    ego = _window(s.time_s, cut_s, end_s)
+    traffic = _window(s.traffic_time_s, cut_s, end_s)
+    lifetime, solved = jam_lifetime_s(
+        s.traffic_time_s, s.traffic_speed_mps, end_s, p.standstill_mps
+    )
+    v = s.traffic_speed_mps[traffic]
+    if s.failure_time_s is None:
+        min_gap, collision = math.nan, math.nan
+    else:
+        min_gap = min_gap_after(s.time_s, s.gap_m, s.failure_time_s)
+        collision = float(min_gap < 0.0)
+    return {
+        "ego_speed_sd_mps": speed_sd(s.speed_mps[ego]),
+        "braking_instances": braking_instances(
+            s.time_s[ego],
+            s.brake_pedal[ego],
+            p.brake_smoothing_s,
+            p.brake_min_peak,
+            p.braking_merge_s,
+        ),  # fmt: skip
+        "mean_speed_sd_mps": float(np.mean([speed_sd(v[:, i]) for i in range(v.shape[1])])),
+        "jam_lifetime_s": lifetime,
+        "jam_solved": float(solved),
+        "throughput_vpm": throughput_vpm(
+            s.traffic_time_s, s.traffic_position_m, s.ring_length_m, end_s
+        ),
+        "mean_speed_mps": float(np.mean(v.mean(axis=0))),
+        "min_gap_after_failure_m": min_gap,
+        "collision": collision,
+    }

@@ -1,0 +1,120 @@
+"""The protocol: who drives which condition in which order, and the scenario of each session.
+
+* **Orders** (seed §III.1: "the order … varies per participant to eliminate learning effects"):
+  with ``order = "balanced"`` participant i (1-based) drives the ((i − 1) mod k!)-th of the k!
+  orders of the k conditions, listed lexicographically in the configured condition order. For
+  3 conditions and 24 participants each of the 6 orders is driven by 4 participants; for a
+  count that is not a multiple of k!, the first (N mod k!) orders have one participant more.
+* **Participants**: each draws its parameters from the population with its own random stream,
+  ``SeedSequence([seed, i])``, so participant i is the same person whatever N is, and keeps
+  them in all its conditions (the design is paired).
+* **Sessions**: the traffic's seed is the participant's too, the same in its three conditions
+  (common random numbers: a paired comparison then sees the condition, not a different
+  traffic draw). Manual sessions last ``session.duration_s``; haptic and automated ones fail at
+  ``session.failure_s`` and end ``end_after_control_s`` after the driver regained control,
+  at ``failure + after_failure_cap_s`` at the latest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+
+from phantomjam.config import ConfigError, Scenario, build
+from phantomjam.study.config import StudyConfig
+
+FAILURE_CONDITIONS = ("haptic", "automated")
+
+
+@dataclasses.dataclass(frozen=True)
+class Participant:
+    number: int  # 1-based, as in sub-01
+    order: tuple[str, ...]
+    parameters: dict[str, float]  # dotted scenario field → value
+    seed: int
+
+    @property
+    def label(self) -> str:
+        return f"sub-{self.number:02d}"
+
+
+@dataclasses.dataclass(frozen=True)
+class SessionPlan:
+    participant: Participant
+    condition: str
+    position: int  # 1-based position in the participant's order
+    scenario: Scenario
+
+    @property
+    def name(self) -> str:
+        return f"{self.participant.label}_cond-{self.condition}"
+
+
+def orders(cfg: StudyConfig) -> list[tuple[str, ...]]:
+    if cfg.order == "fixed":
+        return [tuple(cfg.conditions)]
+    return list(itertools.permutations(cfg.conditions))
+
+
+def participants(cfg: StudyConfig) -> list[Participant]:
+    all_orders = orders(cfg)
+    out = []
+    for i in range(1, cfg.participants + 1):
+        ss = np.random.SeedSequence([cfg.seed, i])
+        rng = np.random.default_rng(ss)
+        params = {key: cfg.population[key].draw(rng) for key in sorted(cfg.population)}
+        seed = int(ss.generate_state(1)[0] % 2**31)
+        out.append(Participant(i, all_orders[(i - 1) % len(all_orders)], params, seed))
+    return out
+
+
+def session_length_s(cfg: StudyConfig, condition: str) -> float:
+    s = cfg.session
+    return s.failure_s + s.after_failure_cap_s if condition in FAILURE_CONDITIONS else s.duration_s
+
+
+def session_scenario(cfg: StudyConfig, participant: Participant, condition: str) -> Scenario:
+    """The base scenario with this session's condition, clock, failure and participant."""
+    base = cfg.base_scenario().model_dump()
+    fails = condition in FAILURE_CONDITIONS
+    length = session_length_s(cfg, condition)
+    dt = base["time"]["dt_s"]
+    steps = math.ceil(round(length / dt, 6))
+    base["time"]["duration_s"] = round(steps * dt, 9)
+    base["ego"]["driver"] = "human"
+    base["ego"]["condition"] = condition
+    base["ego"]["failure"].update(
+        kind="gap_1000m" if fails else "none",
+        time_s=cfg.session.failure_s,
+        end_after_control_s=cfg.session.end_after_control_s,
+    )
+    base["seed"] = participant.seed
+    for key, value in participant.parameters.items():
+        node = base
+        parts = key.split(".")
+        try:
+            for p in parts[:-1]:
+                node = node[p]
+            if parts[-1] not in node:
+                raise KeyError(parts[-1])
+        except (KeyError, TypeError):
+            raise ConfigError(f"invalid config: population.{key}: not a scenario field") from None
+        node[parts[-1]] = value
+    try:
+        return build(Scenario, base)
+    except ConfigError as e:
+        raise ConfigError(
+            f"{e} (in {participant.label}'s {condition} session: check population and scenario)"
+        ) from None
+
+
+def plan(cfg: StudyConfig) -> list[SessionPlan]:
+    """Every session of the study, participant by participant, in each one's order."""
+    out = []
+    for p in participants(cfg):
+        for pos, cond in enumerate(p.order, start=1):
+            out.append(SessionPlan(p, cond, pos, session_scenario(cfg, p, cond)))
+    return out
