@@ -97,8 +97,23 @@ def test_pressing_the_brake_overrides_the_automation():
     session."""
     r = simulate(condition("automated", "ego.human.takeover_ttc_s=2.5"))
     s = r.summary
-    assert s.control_regained_s is not None and 480 < s.control_regained_s < 490
+    # the hazard (TTC < 2.5 s) appears after the onset and is acted on 2 s later at the earliest
+    assert s.control_regained_s is not None and 482 <= s.control_regained_s < 490
     t, in_control = r.time_s, r.ego["driver_in_control"]
     assert not in_control[t < 480].any()
     assert in_control[t > s.control_regained_s].all()
     assert s.session_end_s == pytest.approx(s.control_regained_s + 10.0, abs=1e-3)
+
+
+def test_runs_of_different_lengths_share_a_batch():
+    """A batch runs to its longest run; a shorter one is tracked and recorded up to its own end,
+    as when it runs alone (to float rounding: the batch vectorises differently)."""
+    short, long = condition("manual", duration=20.0), condition("haptic", duration=30.0)
+    batched = simulate_batch([short, long])
+    alone = simulate(short)
+    assert batched[0].time_s[-1] == pytest.approx(19.9) and batched[1].time_s[-1] == pytest.approx(
+        29.9
+    )
+    assert batched[0].summary.duration_s == 20.0
+    np.testing.assert_allclose(batched[0].ego["speed_mps"], alone.ego["speed_mps"], atol=1e-3)
+    assert batched[0].summary.jam_lifetime_s == pytest.approx(alone.summary.jam_lifetime_s)

@@ -11,6 +11,7 @@ Three ways to set a field, applied in this order: the defaults below, a TOML fil
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -413,14 +414,16 @@ def parse_value(text: str) -> Any:
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``dotted.key=value`` overrides to a nested dict (a copy)."""
+    """Apply ``dotted.key=value`` overrides to a nested dict (a copy); a part in quotes may
+    hold dots (``population.'ego.human.reaction_time_s'.high=1.5``)."""
     out = _deepcopy(data)
     for item in overrides:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. ring.length_m=230")
         node = out
-        parts = key.strip().split(".")
+        # dotted, with quoted parts for keys that hold dots: population.'ego.human.x'.low
+        parts = [x.strip("'\"") for x in re.findall(r"'[^']*'|\"[^\"]*\"|[^.]+", key.strip())]
         for p in parts[:-1]:
             child = node.setdefault(p, {})
             if not isinstance(child, dict):

@@ -1,0 +1,126 @@
+"""The study: protocol, config errors, and a small study end to end (runs, tables, report)."""
+
+from __future__ import annotations
+
+import collections
+import json
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from phantomjam.cli import app
+from phantomjam.config import ConfigError
+from phantomjam.recording import RecordingError
+from phantomjam.study import analyse, load_study_config, run_study
+from phantomjam.study.findings import seed_findings
+from phantomjam.study.protocol import participants, plan
+
+
+def test_balanced_orders_for_24_participants():
+    ps = participants(load_study_config())
+    counts = collections.Counter(p.order for p in ps)
+    assert len(counts) == 6 and set(counts.values()) == {4}  # all 6 orders, 4 each
+    assert all(sorted(p.order) == sorted(("manual", "haptic", "automated")) for p in ps)
+
+
+def test_other_counts_fill_the_first_orders():
+    counts = collections.Counter(p.order for p in participants(load_study_config(participants=8)))
+    assert sorted(counts.values()) == [1, 1, 1, 1, 2, 2]
+
+
+def test_participants_are_the_same_people_whatever_n_and_condition():
+    few = participants(load_study_config(participants=3))
+    many = participants(load_study_config(participants=24))
+    assert [p.parameters for p in few] == [p.parameters for p in many[:3]]
+    assert few[0].parameters != few[1].parameters
+    sessions = [s for s in plan(load_study_config(participants=2)) if s.participant.number == 1]
+    humans = {s.scenario.ego.human for s in sessions}
+    assert len(humans) == 1 and len({s.scenario.seed for s in sessions}) == 1  # paired design
+    by = {s.condition: s.scenario for s in sessions}
+    assert by["manual"].ego.failure.kind == "none" and by["manual"].time.duration_s == 480
+    assert by["haptic"].ego.failure.time_s == 480 and by["automated"].time.duration_s == 540
+    assert {s.position for s in sessions} == {1, 2, 3}
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("participants=0", "participants: Input should be greater than or equal to 1"),
+        ("conditions=['manual','manual']", "repeat a condition"),
+        ("population.'ego.human.nope'={dist='fixed',value=1}", "population.ego.human.nope"),
+        ("population.'ego.human.reaction_time_s'={dist='uniform',low=2,high=1}", "must not exceed"),
+        ("scenario.ring.vehicles=0", "scenario.ring.vehicles"),
+        ("session.duration_s=-1", "allowed: 0 < session.duration_s ≤ 7200"),
+    ],
+)
+def test_bad_study_config_names_the_field(override, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        cfg = load_study_config(overrides=[override])
+        plan(cfg)
+
+
+def test_seed_findings_ship_with_their_sources():
+    f = seed_findings()
+    assert len(f["comparisons"]) == 25 and all(c["source"] for c in f["comparisons"])
+    jam = [c for c in f["counts"] if c["metric"] == "jam_unsolved"]
+    assert [c["count"] for c in jam] == [9, 2, 0]
+
+
+SMALL = [
+    "participants=2",
+    "session.duration_s=40",
+    "session.after_failure_cap_s=10",
+    "session.end_after_control_s=2",
+]
+
+
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    cfg = load_study_config(overrides=SMALL)
+    return run_study(cfg, out, progress=False, echo=lambda *_: None)
+
+
+def test_small_study_writes_every_table(small_study):
+    d = small_study.directory
+    m = pd.read_csv(d / "metrics.csv")
+    assert len(m) == 6 and set(m.condition) == {"manual", "haptic", "automated"}
+    assert m.loc[m.condition == "manual", "min_gap_after_failure_m"].isna().all()
+    assert sorted((d / "runs").iterdir())[0].name == "sub-01_cond-automated"
+    s = pd.read_csv(d / "stats.csv")
+    assert {"metric", "comparison", "test", "statistic", "p", "ci_low", "cohen_dz"} <= set(s)
+    html = (d / "report.html").read_text(encoding="utf-8")
+    assert html.count("data:image/png;base64,") >= 5 and "fill in no" in html
+    assert json.loads((d / "study.json").read_text())["config"]["participants"] == 2
+    manual = pd.read_parquet(d / "runs" / "sub-01_cond-manual" / "ego.parquet")
+    assert manual.time_s.iloc[-1] == pytest.approx(39.9)  # ended at its own length in the batch
+
+
+def test_report_rebuilds_the_same_tables(small_study):
+    d = small_study.directory
+    before = {n: (d / n).read_text() for n in ("metrics.csv", "stats.csv", "findings.csv")}
+    result = CliRunner().invoke(app, ["report", str(d)])
+    assert result.exit_code == 0, result.output
+    assert "the seed's findings beside this run's" in result.output
+    assert {n: (d / n).read_text() for n in before} == before
+
+
+def test_a_corrupted_run_is_named_and_the_report_is_kept(small_study, tmp_path):
+    import shutil
+
+    d = tmp_path / "copy"
+    shutil.copytree(small_study.directory, d)
+    report = (d / "report.html").read_bytes()
+    (d / "runs" / "sub-02_cond-haptic" / "ego.parquet").write_bytes(b"not parquet")
+    with pytest.raises(RecordingError, match=r"sub-02_cond-haptic/ego.parquet is corrupted"):
+        analyse(d, echo=lambda *_: None)
+    assert (d / "report.html").read_bytes() == report
+    assert not [p for p in d.rglob("*.tmp")]
+    result = CliRunner().invoke(app, ["report", str(d)])
+    assert result.exit_code == 2 and "ego.parquet is corrupted" in result.output
+
+
+def test_study_cli_rejects_a_bad_field():
+    result = CliRunner().invoke(app, ["study", "--participants", "0"])
+    assert result.exit_code == 2 and "participants" in result.output

@@ -1,0 +1,169 @@
+"""The seed's metrics (App. C) on synthetic signals whose answers are known by construction."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from phantomjam.recording import RecordingError
+from phantomjam.study.config import MetricParams
+from phantomjam.study.metrics import (
+    SessionData,
+    braking_instances,
+    jam_lifetime_s,
+    min_gap_after,
+    session_metrics,
+    smooth,
+    speed_sd,
+    study_cut_s,
+    throughput_vpm,
+    transient_end_s,
+)
+
+DT = 0.1
+
+
+def test_transient_end_is_the_first_gap_minimum():
+    # gap falls 50 → 30 m until t = 20 s, then rises: the first minimum is at 20 s
+    t = np.arange(0, 60, DT)
+    gap = np.where(t < 20, 50 - t, 30 + (t - 20))
+    assert transient_end_s(t, gap) == pytest.approx(20.0)
+
+
+def test_transient_end_ignores_wiggles_below_min_drop():
+    # a 1 cm bump at 5 s (rounding-level) is no minimum at min_drop 5 cm; the real one at 20 s is
+    t = np.arange(0, 60, DT)
+    gap = np.where(t < 20, 50 - t, 30 + (t - 20)) + np.where(np.abs(t - 5.05) < 0.06, 0.01, 0)
+    assert transient_end_s(t, gap, min_drop_m=0.05) == pytest.approx(20.0)
+    assert math.isnan(transient_end_s(t, 50 - t))  # never stops decreasing
+
+
+def test_study_cut_rounds_the_largest_up_to_5_s():
+    assert study_cut_s([70.8, 42.0, math.nan]) == 75.0  # the seed's 70.8 s → 75 s
+    assert study_cut_s([75.0]) == 75.0
+    assert study_cut_s([math.nan]) == 0.0
+
+
+def test_speed_sd_is_the_sample_sd():
+    # [1, 2, 3, 4]: mean 2.5, Σ(x − x̄)² = 5, N − 1 = 3 → √(5/3)
+    assert speed_sd([1, 2, 3, 4]) == pytest.approx(math.sqrt(5 / 3))
+
+
+def test_smooth_is_a_centred_moving_mean():
+    # window 3 over an impulse of 3: 1 on each of the three samples around it
+    np.testing.assert_allclose(smooth([0, 0, 3, 0, 0], 3), [0, 1, 1, 1, 0])
+    # at the ends the window shrinks: (6 + 0)/2 = 3
+    np.testing.assert_allclose(smooth([6, 0, 0], 3), [3, 2, 0])
+
+
+def _presses(t, centres, width=1.0, depth=0.5):
+    b = np.zeros_like(t)
+    for c in centres:
+        b[np.abs(t - c) < width / 2] = depth
+    return b
+
+
+def test_braking_instances_merge_peaks_within_5_s():
+    # presses at 10 and 12 s (2 s apart: one instance), 30 and 34.5 s (one), 50 s (one)
+    t = np.arange(0, 60, DT)
+    b = _presses(t, [10, 12, 30, 34.5, 50])
+    assert braking_instances(t, b, smoothing_s=0.5, merge_s=5.0) == 3
+    assert braking_instances(t, b, smoothing_s=0.5, merge_s=1.0) == 5  # none merged
+
+
+def test_braking_instances_count_a_press_at_the_edge_and_skip_tiny_ones():
+    t = np.arange(0, 20, DT)
+    b = np.where(t > 15, 0.4, 0.0)  # pressed until the end of the window
+    assert braking_instances(t, b, smoothing_s=0.0) == 1
+    assert braking_instances(t, 0.01 * _presses(t, [5]), min_peak=0.02) == 0
+
+
+def test_jam_lifetime():
+    t = np.arange(0, 100, DT)
+    v = np.full((t.size, 3), 5.0)
+    v[t <= 40.0, 1] = 0.0  # vehicle 1 stands until 40 s
+    assert jam_lifetime_s(t, v, end_s=100.0) == (pytest.approx(40.0), True)
+    v[t >= 90.0, 2] = 0.05  # vehicle 2 stands (below 0.1 m/s) at the end: not solved
+    assert jam_lifetime_s(t, v, end_s=100.0) == (100.0, False)
+    # the window ends at 80 s: the late standstill is outside it
+    assert jam_lifetime_s(t, v, end_s=80.0) == (pytest.approx(40.0), True)
+    assert jam_lifetime_s(t, np.full((t.size, 3), 5.0), end_s=100.0) == (0.0, True)
+
+
+def test_throughput_counts_origin_crossings_per_minute():
+    # two cars at 10 m/s on a 100 m ring for 60 s: each crosses the origin 6 times → 12 / min
+    t = np.arange(0, 60, DT)
+    pos = np.mod(np.stack([5 + 10 * t, 55 + 10 * t], axis=1), 100.0)
+    assert throughput_vpm(t, pos, 100.0, end_s=60.0) == pytest.approx(12.0)
+    # over the first 30 s: 3 + 3 crossings in half a minute
+    assert throughput_vpm(t, pos, 100.0, end_s=30.0) == pytest.approx(12.0)
+
+
+def test_min_gap_after_the_failure():
+    t = np.arange(0, 60, DT)
+    gap = 10 - 0.1 * t  # 10 m falling to 4.01 m
+    gap[t < 30] = -1.0  # a collision before the failure does not count
+    assert min_gap_after(t, gap, 30.0) == pytest.approx(10 - 0.1 * 59.9)
+
+
+def _session(failure=30.0) -> SessionData:
+    t = np.arange(0, 60, DT)
+    speed = 5 + np.sin(t)
+    gap = np.where(t < 30, 8.0, 8 - (t - 30))  # closes 1 m/s after 30 s: −21.9 m at the end
+    traffic_v = np.stack([speed, np.where(t < 10, 0.0, 5.0)], axis=1)
+    pos = np.mod(np.cumsum(traffic_v, axis=0) * DT, 100.0)
+    return SessionData(t, speed, gap, _presses(t, [20, 40]), t, traffic_v, pos, 100.0, failure)
+
+
+def test_session_metrics_windows():
+    m = session_metrics(_session(), cut_s=5.0, end_s=30.0, p=MetricParams(brake_smoothing_s=0.5))
+    keep = (np.arange(0, 60, DT) >= 5 - 1e-6) & (np.arange(0, 60, DT) < 30 - 1e-6)
+    assert m["ego_speed_sd_mps"] == pytest.approx(speed_sd(5 + np.sin(np.arange(0, 60, DT)[keep])))
+    assert m["braking_instances"] == 1  # the press at 40 s is after the window
+    assert m["jam_lifetime_s"] == pytest.approx(9.9) and m["jam_solved"] == 1.0
+    assert m["min_gap_after_failure_m"] == pytest.approx(8 - 29.9) and m["collision"] == 1.0
+    none = session_metrics(_session(None), 5.0, 30.0, MetricParams())
+    assert math.isnan(none["min_gap_after_failure_m"]) and math.isnan(none["collision"])
+
+
+def test_from_csv_matches_the_arrays(tmp_path):
+    s = _session()
+    ego = {k: getattr(s, k) for k in ("time_s", "speed_mps", "gap_m", "brake_pedal")}
+    pd.DataFrame(ego).to_csv(tmp_path / "ego.csv", index=False)
+    n_t, n_v = s.traffic_speed_mps.shape
+    pd.DataFrame({
+        "time_s": np.repeat(s.traffic_time_s, n_v),
+        "vehicle": np.tile(np.arange(n_v), n_t),
+        "speed_mps": s.traffic_speed_mps.ravel(),
+        "position_m": s.traffic_position_m.ravel(),
+    }).to_csv(tmp_path / "vehicles.csv", index=False)  # fmt: skip
+    c = SessionData.from_csv(tmp_path / "ego.csv", tmp_path / "vehicles.csv", 100.0, 30.0)
+    p = MetricParams()
+    assert session_metrics(c, 5.0, 30.0, p) == pytest.approx(session_metrics(s, 5.0, 30.0, p))
+    pd.DataFrame({"time_s": [0.0]}).to_csv(tmp_path / "bad.csv", index=False)
+    with pytest.raises(RecordingError, match="bad.csv lacks columns speed_mps"):
+        SessionData.from_csv(tmp_path / "bad.csv", tmp_path / "vehicles.csv", 100.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    shift=st.floats(0, 50),
+    scale=st.floats(0.1, 10),
+)
+def test_speed_sd_is_shift_invariant_and_scales(shift, scale):
+    x = np.sin(np.arange(100) * 0.3)
+    assert speed_sd(x * scale + shift) == pytest.approx(scale * speed_sd(x), rel=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(0, 60), min_size=1, max_size=8), st.floats(0.5, 10))
+def test_merging_never_adds_instances(centres, merge):
+    t = np.arange(0, 70, DT)
+    b = _presses(t, centres, width=0.3)
+    merged = braking_instances(t, b, smoothing_s=0.0, merge_s=merge)
+    assert 1 <= merged <= braking_instances(t, b, smoothing_s=0.0, merge_s=0.0)
