@@ -165,7 +165,12 @@ class EgoVehicle(_Section):
 
 
 class HumanDriver(_Section):
-    """Human-like ego: a car-following intent on delayed perception, through the pedals."""
+    """Human-like ego in three layers (MODEL.md §6; phantomjam.driver.human): a car-following
+    intent on delayed, noisy perception through the driver's model of the car; a foot that
+    moves between the pedals and pushes the pedal it is on; a supervisor who takes over from the
+    automation. The defaults are the simple driver of the core issue (no estimation noise, an
+    instant foot, no compliance, nobody takes over); the study's population draws the full
+    model (phantomjam.study.config.DEFAULT_POPULATION)."""
 
     model: Literal["idm", "iidm", "acc"] | None = Field(
         None, description="Car-following intent; default: traffic.model."
@@ -177,6 +182,62 @@ class HumanDriver(_Section):
         300.0, ge=0, le=1e4, description="Foot's stiffness around the intended angle [N/rad]."
     )
     foot_damping_nspr: float = Field(5.0, ge=0, le=1e3, description="Foot damping [N·s/rad].")
+    gap_error_cv: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="Estimation error of the gap, s_est = s·exp(V_s·w) [-] (HDM: V_s = 0.1;"
+        " Treiber, Kesting & Helbing 2006).",
+    )
+    closing_error_per_s: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="Estimation error of the closing speed, Δv_est = Δv − s·r_c·w [1/s] (HDM:"
+        " r_c = 0.01 s⁻¹).",
+    )
+    anticipates: bool = Field(
+        False,
+        description="HDM temporal anticipation: the delayed gap is extrapolated over the reaction"
+        " time at the perceived closing speed, s − T_r·Δv (Treiber, Kesting & Helbing 2006).",
+    )
+    error_correlation_s: float = Field(
+        20.0,
+        gt=0,
+        le=600,
+        description="Correlation time of both estimation errors [s] (HDM: 20 s).",
+    )
+    pedal_move_s: float = Field(
+        0.0,
+        ge=0,
+        le=2,
+        description="Time the foot takes from one pedal to the other, neither pressed meanwhile"
+        " [s] (MODEL.md §6: 0.2–0.4 s).",
+    )
+    brake_onset: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="The foot goes to the brake once the intent asks for more than this brake"
+        " (fraction of the travel); back once it asks for any accelerator.",
+    )
+    neural_lag_s: float = Field(
+        0.0,
+        ge=0,
+        le=0.5,
+        description="Neural delay of the foot's command (≈ 40 ms, MODEL.md §6), as a first-order"
+        " lag of the intended angle at the pedal rate [s].",
+    )
+    compliance: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="How far the driver lets the felt guidance force move their intended"
+        " accelerator angle: 0 not at all, 1 until the guidance force vanishes [-].",
+    )
+    compliance_time_s: float = Field(
+        0.5, gt=0, le=10, description="Time constant of that adaptation [s]."
+    )
     takeover_ttc_s: float | None = Field(
         None,
         gt=0,

@@ -1,4 +1,5 @@
-"""Who drives the ego pedals: policies ``(structure, params, state) -> (EgoInputs, state)``.
+"""Who drives the ego pedals: policies ``(structure, params, state, noise) -> (EgoInputs,
+state)``, ``noise`` the step's two standard normals for the driver's own errors.
 
 A policy sees what a driver in the car would see (the ego's gap, speed and leader) and may keep
 a memory in ``state.memory``. The engine step never knows which policy is driving.

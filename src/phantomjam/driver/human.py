@@ -1,15 +1,27 @@
-"""Human-like ego: an IDM-family intent on perception delayed by the reaction time, put into
-the pedals through the driver's internal (steady-state) model of the car.
+"""Human-like ego driver, the traffic-rate layers of a virtual participant (MODEL.md §6).
 
-Delay as in Treiber, Kesting & Helbing's Human Driver Model (Physica A 360, 2006): the intent
-at t uses the gap, speeds and leader acceleration perceived at t − T_r. The pedal mapping is
-:func:`phantomjam.vehicle.pedals_for_accel` at the current speed.
-
-Supervision (``automated``, feet off the pedals): the driver monitors the time-to-collision
-gap/(v − v_lead) and takes over when it falls below ``ego.human.takeover_ttc_s``; the hazard is
-acted on ``ego.human.supervision_reaction_s`` after it appeared (out of the loop, longer than
-the car-following delay). The takeover flag is raised on the observation of that long ago,
-written without a division so that v = v_lead is no special case.
+1. **Perception and car following.** What the driver perceives carries the estimation errors of
+   Treiber, Kesting & Helbing's Human Driver Model (Physica A 360, 2006, §2.3): the gap is
+   seen as s·exp(V_s·w_s), the closing speed Δv = v − v_lead as Δv − s·r_c·w_c, with w_s, w_c
+   unit-variance Ornstein–Uhlenbeck processes of correlation time τ̃ (Wiener-like errors,
+   updated exactly over a step). The IDM-family intent at t uses what was perceived at
+   t − T_r (the reaction time); an anticipating driver (``anticipates``) extrapolates the
+   delayed gap to now at the perceived closing speed, s − T_r·Δv (the HDM's temporal
+   anticipation). The intended acceleration goes through the driver's model of
+   the car (:func:`phantomjam.vehicle.pedals_for_accel`, steady state) to intended pedal
+   positions, shifted by what a compliant driver has learnt from the haptic guidance
+   (``State.compliance_rad``, phantomjam.engine.ego).
+2. **The foot between the pedals.** One foot: it is on the accelerator or on the brake. It
+   goes to the brake once the intent asks for more than ``brake_onset`` of it, back to the
+   accelerator once the intent asks for any accelerator; the move takes ``pedal_move_s``,
+   and meanwhile neither pedal is pressed. So a driver never presses both pedals.
+   (The foot's force on the pedal, its neural lag and the driver's compliance with the felt
+   guidance run at the pedal rate: phantomjam.engine.ego.)
+3. **Supervision** (``automated``, feet off the pedals): the driver monitors the time-to-
+   collision gap/(v − v_lead) and takes over when it falls below ``takeover_ttc_s``; the hazard
+   is acted on ``supervision_reaction_s`` after it appeared (out of the loop, longer than the
+   car-following delay). The test is written without a division so that v = v_lead is no
+   special case.
 """
 
 from __future__ import annotations
@@ -21,19 +33,63 @@ from phantomjam.engine.state import EgoInputs
 from phantomjam.traffic.models import accel
 from phantomjam.vehicle import pedals_for_accel
 
+ACCELERATOR, BRAKE = 0, 1
 
-def human_policy(structure, params, state):
+
+def perceived(hp, obs, error):
+    """The observation (gap, v, v_lead, a_lead) as the driver estimates it, given the unit
+    errors (w_s, w_c)."""
+    gap, v, vl = obs[0], obs[1], obs[2]
+    gap_seen = gap * jnp.exp(hp.gap_error_cv * error[0])
+    closing_seen = (v - vl) - gap * hp.closing_error_per_s * error[1]
+    return jnp.stack([gap_seen, v, v - closing_seen, obs[3]])
+
+
+def foot_step(hp, foot, transit_s, accel_intent, brake_intent, dt):
+    """The foot's pedal and move after one step, and the pedal positions it gives:
+    (foot, transit_s, accel_pedal, brake_pedal)."""
+    target = jnp.where(
+        brake_intent > hp.brake_onset, BRAKE, jnp.where(accel_intent > 0.0, ACCELERATOR, foot)
+    )
+    # the move counts down in steps; it is over when less than half a step is left
+    start = (transit_s < 0.5 * dt) & (target != foot)
+    transit_s = jnp.where(start, hp.pedal_move_s, jnp.maximum(transit_s - dt, 0.0))
+    foot = jnp.where(start, target, foot)
+    on = transit_s < 0.5 * dt
+    accel_pedal = jnp.where(on & (foot == ACCELERATOR), accel_intent, 0.0)
+    brake_pedal = jnp.where(on & (foot == BRAKE), brake_intent, 0.0)
+    return foot, transit_s, accel_pedal, brake_pedal
+
+
+def human_policy(structure, params, state, noise):
+    hp = params.human
     slots = structure.delay_slots
-    obs = ego_observation(params, state)
+    # estimation errors: exact OU update of unit variance, w ← a·w + √(1 − a²)·ξ
+    a = hp.error_decay
+    error = a * state.driver_error + jnp.sqrt(1.0 - a * a) * noise
+    obs = perceived(hp, ego_observation(params, state), error)
     memory = state.memory.at[state.step % slots].set(obs)
     # Before t = T_r the driver recalls the start (the memory was filled with it).
-    seen = memory[(state.step - params.human.reaction_steps) % slots]
+    seen = memory[(state.step - hp.reaction_steps) % slots]
     gap, v, vl, al = seen[0], seen[1], seen[2], seen[3]
-    wish = accel(structure.human_model, gap, v, vl, al, params.human.car_following)
+    gap = gap - hp.anticipation_s * (v - vl)  # HDM temporal anticipation (0 s: none)
+    wish = accel(structure.human_model, gap, v, vl, al, hp.car_following)
     wish = jnp.maximum(wish, -params.vehicle.max_brake_decel_mps2)
-    accel_pedal, brake_pedal = pedals_for_accel(params.vehicle, wish, state.speed_mps[0])
-    watched = memory[(state.step - params.human.supervision_steps) % slots]
+    accel_intent, brake_intent = pedals_for_accel(params.vehicle, wish, state.speed_mps[0])
+    # what the driver learnt from the guidance (phantomjam.engine.ego), in pedal fractions
+    adapted = (
+        accel_intent
+        - brake_intent
+        + state.compliance_rad / params.ego_control.controller.accel_pedal.max_angle_rad
+    )
+    accel_intent, brake_intent = jnp.clip(adapted, 0.0, 1.0), jnp.clip(-adapted, 0.0, 1.0)
+    foot, transit, accel_pedal, brake_pedal = foot_step(
+        hp, state.foot, state.foot_transit_s, accel_intent, brake_intent, params.dt_s
+    )
+    watched = memory[(state.step - hp.supervision_steps) % slots]
     closing = watched[1] - watched[2]
-    ttc = params.human.takeover_ttc_s
-    hazard = (ttc > 0.0) & (closing > 0.0) & (watched[0] < ttc * closing)
-    return EgoInputs(accel_pedal, brake_pedal, hazard), state._replace(memory=memory)
+    hazard = (
+        (hp.takeover_ttc_s > 0.0) & (closing > 0.0) & (watched[0] < hp.takeover_ttc_s * closing)
+    )
+    new = state._replace(memory=memory, driver_error=error, foot=foot, foot_transit_s=transit)
+    return EgoInputs(accel_pedal, brake_pedal, hazard), new

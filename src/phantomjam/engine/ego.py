@@ -10,13 +10,20 @@ Two forms, chosen by ``structure.active_pedals``:
   on each pedal, both pedals' physics (phantomjam.pedal) and the car; the pedal angles are what
   reach the car.
 
-Interim foot (until the virtual participants): when the driver intends to press a pedal, the
-foot pushes with the force the normal pedal needs at the intended angle, F0 + K·θ_int, plus a
-spring-damper K_f·(θ_int − θ) − b_f·θ̇ around it; otherwise it is off that pedal. In
-``automated`` the feet are off both pedals until the driver takes over (``EgoInputs.takeover``,
-from the driver's supervision, phantomjam.driver.human); from then on the automation is
-overridden for the rest of the session (the seed's takeover): both pedals are the manual ones
-and the driver's own intent drives them.
+The foot at the pedal rate (the virtual participant's second layer, MODEL.md §6). When the
+driver intends to press a pedal, the foot pushes with the force the normal pedal needs at the
+command angle φ, F0 + K·φ, plus a neuromuscular spring-damper K_f·(φ − θ) − b_f·θ̇ around it;
+otherwise it is off that pedal. φ follows the intended angle through a first-order lag (the
+neural delay, ``ego.human.neural_lag_s``). The driver's intention is their own plus an
+adaptation δ (an accelerator angle; the policy adds it to the whole pedal intention, so it also
+shapes when the foot goes to the brake): a compliant driver lets the guidance force they feel on
+the accelerator beyond the normal pedal's move their intention, dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c
+— c = 0 ignores it, c = 1 follows it until it vanishes (at the ideal angle); off the
+accelerator δ returns to 0 at 1/τ_c. A stiff foot (high K_f) holds its angle against the
+haptic force; a relaxed one yields. In ``automated`` the feet are off both pedals until the
+driver takes over (``EgoInputs.takeover``, from the driver's supervision,
+phantomjam.driver.human); from then on the automation is overridden for the rest of the session
+(the seed's takeover): both pedals are the manual ones and the driver's own intent drives them.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ from phantomjam import kinematics, vehicle
 from phantomjam.control.shared import AUTOMATED, MANUAL, controller_step
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import EgoInputs, State
-from phantomjam.pedal.dynamics import pedal_step
+from phantomjam.pedal.dynamics import elastic_force, pedal_step
 
 
 class EgoSignals(NamedTuple):
@@ -62,6 +69,8 @@ class EgoLoopOut(NamedTuple):
     pedal_rate_rps: jnp.ndarray
     controller: object
     taken_over: jnp.ndarray
+    foot_command_rad: jnp.ndarray  # (2,)
+    compliance_rad: jnp.ndarray
     signals: EgoSignals
 
 
@@ -92,7 +101,8 @@ def direct_loop(structure: Structure, params: Params, state: State, inputs: EgoI
         nan, nan, nan, nan, nan, nan, jnp.zeros((), bool), jnp.ones((), bool),
     )  # fmt: skip
     return EgoLoopOut(dx, v, state.pedal_angle_rad, state.pedal_rate_rps, state.controller,
-                      state.taken_over, signals)  # fmt: skip
+                      state.taken_over, state.foot_command_rad, state.compliance_rad,
+                      signals)  # fmt: skip
 
 
 def active_loop(structure: Structure, params: Params, state: State, intent: EgoInputs):
@@ -109,14 +119,20 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     condition = jnp.where(automated & taken_over, MANUAL, ec.condition)
     intended = (intent.accel_pedal * acc_p.max_angle_rad, intent.brake_pedal * brk_p.max_angle_rad)
 
-    def foot(p, angle_int):
-        """Constant force, stiffness and damping of the foot on one pedal (0 when off)."""
-        on = feet_on & (angle_int > 0.0)
-        k_f = jnp.where(on, ec.foot_stiffness_npr, 0.0)
-        push = jnp.where(on, p.preload_n + p.stiffness_npr * angle_int, 0.0) + k_f * angle_int
-        return push, k_f, jnp.where(on, ec.foot_damping_nspr, 0.0)
+    on_a, on_b = feet_on & (intended[0] > 0.0), feet_on & (intended[1] > 0.0)
+    # the neural lag of the foot's command, exact over a substep (none at neural_lag_s = 0)
+    lag = ec.neural_lag_s
+    keep = jnp.where(lag > 0.0, jnp.exp(-h / jnp.maximum(lag, 1e-9)), 0.0)
+    adapt = h / ec.compliance_time_s
+    per_newton = ec.compliance / jnp.maximum(acc_p.stiffness_npr, 1e-6)
 
-    foot_a, foot_b = foot(acc_p, intended[0]), foot(brk_p, intended[1])
+    def foot(p, on, command):
+        """Force, stiffness and damping of the foot on one pedal (0 when off): the force the
+        normal pedal needs at the command angle, F0 + K·φ, plus the foot's spring-damper
+        around it, K_f·(φ − θ) − b_f·θ̇ (K_f·θ and b_f go to the pedal's integrator)."""
+        k_f = jnp.where(on, ec.foot_stiffness_npr, 0.0)
+        push = jnp.where(on, p.preload_n + p.stiffness_npr * command, 0.0) + k_f * command
+        return push, k_f, jnp.where(on, ec.foot_damping_nspr, 0.0)
 
     def control(cs, elapsed, dx, v, th_a, w_a, th_b, w_b):
         # The gap at the fast rate: the leader moves on at its speed (its speed held over the
@@ -141,9 +157,21 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         )
 
     def sub(i, carry):
-        dx, v, force, th_a, w_a, th_b, w_b, cs = carry
+        dx, v, force, th_a, w_a, th_b, w_b, cs, phi_a, phi_b, delta = carry
         out, cs = control(cs, i * h, dx, v, th_a, w_a, th_b, w_b)
-        push, k_f, b_f = foot_a
+        # the policy's intention holds δ as of the step's start; add what it learnt since
+        target = jnp.clip(intended[0] + delta - state.compliance_rad, 0.0, acc_p.max_angle_rad)
+        phi_a = target + (phi_a - target) * keep
+        phi_b = intended[1] + (phi_b - intended[1]) * keep
+        # Compliance: the force felt beyond what the normal pedal gives at this angle and rate
+        # (the guidance), while the foot is on the accelerator, moves the intention until it
+        # vanishes (c = 1) or part way (c < 1): dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c. Off the
+        # accelerator nothing guides, and δ returns to 0 at 1/τ_c. ΔF = 0 in manual, so manual
+        # drivers are unchanged.
+        felt = out.accel_force_n - (elastic_force(acc_p, th_a) + acc_p.damping_nspr * w_a)
+        pull = jnp.where(on_a, per_newton * felt + (1.0 - ec.compliance) * delta, delta)
+        delta = jnp.clip(delta - adapt * pull, -acc_p.max_angle_rad, acc_p.max_angle_rad)
+        push, k_f, b_f = foot(acc_p, on_a, phi_a)
         th_a, w_a = pedal_step(
             acc_p,
             th_a,
@@ -154,7 +182,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
             out.accel_damping_nspr + b_f,
             h,
         )
-        push, k_f, b_f = foot_b
+        push, k_f, b_f = foot(brk_p, on_b, phi_b)
         th_b, w_b = pedal_step(
             brk_p,
             th_b,
@@ -168,7 +196,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         ddx, v, force = _car_substep(
             vp, force, th_a / acc_p.max_angle_rad, th_b / brk_p.max_angle_rad, v, h
         )
-        return dx + ddx, v, force, th_a, w_a, th_b, w_b, cs
+        return dx + ddx, v, force, th_a, w_a, th_b, w_b, cs, phi_a, phi_b, delta
 
     v0 = state.speed_mps[0]
     angle, rate = state.pedal_angle_rad, state.pedal_rate_rps
@@ -181,8 +209,11 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         angle[1],
         rate[1],
         state.controller,
+        state.foot_command_rad[0],
+        state.foot_command_rad[1],
+        state.compliance_rad,
     )
-    dx, v, force, th_a, w_a, th_b, w_b, cs = jax.lax.fori_loop(
+    dx, v, force, th_a, w_a, th_b, w_b, cs, phi_a, phi_b, delta = jax.lax.fori_loop(
         0, structure.ego_substeps, sub, carry
     )
     # The recorded controller signals: the controller's view at the end of the step (one more
@@ -194,7 +225,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         out.accel_stiffness_npr, failing, feet_on,
     )  # fmt: skip
     return EgoLoopOut(dx, v, jnp.stack([th_a, th_b]), jnp.stack([w_a, w_b]), cs, taken_over,
-                      signals)  # fmt: skip
+                      jnp.stack([phi_a, phi_b]), delta, signals)  # fmt: skip
 
 
 def ego_loop(structure: Structure, params: Params, state: State, inputs: EgoInputs) -> EgoLoopOut:

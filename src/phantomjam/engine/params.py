@@ -33,6 +33,7 @@ class Structure:
     follower_stopper_variant: str
     ego_substeps: int
     delay_slots: int
+    driver_noise: bool  # the human driver's estimation errors are on (draws their noise)
     steps: int
     steps_per_record: int
 
@@ -66,6 +67,12 @@ class HumanParams(NamedTuple):
     car_following: CarFollowing
     supervision_steps: jnp.ndarray  # out-of-the-loop reaction time in steps
     takeover_ttc_s: jnp.ndarray  # hazard threshold on time-to-collision (0: never)
+    anticipation_s: jnp.ndarray  # the HDM's extrapolation time: T_r, or 0 without it
+    gap_error_cv: jnp.ndarray  # HDM V_s
+    closing_error_per_s: jnp.ndarray  # HDM r_c
+    error_decay: jnp.ndarray  # exp(−dt/τ̃) of the unit Wiener-like (OU) error processes
+    pedal_move_s: jnp.ndarray
+    brake_onset: jnp.ndarray
 
 
 class FollowerStopperParams(NamedTuple):
@@ -81,6 +88,9 @@ class EgoControlParams(NamedTuple):
     controller: SharedControlParams
     foot_stiffness_npr: jnp.ndarray
     foot_damping_nspr: jnp.ndarray
+    neural_lag_s: jnp.ndarray  # 0: none
+    compliance: jnp.ndarray
+    compliance_time_s: jnp.ndarray
     failure_time_s: jnp.ndarray  # inf when no failure (or in manual)
     fed_gap_m: jnp.ndarray
     end_after_control_s: jnp.ndarray
@@ -112,6 +122,8 @@ def structure_of(scenario: Scenario) -> Structure:
         follower_stopper_variant=scenario.ego.follower_stopper.variant,
         ego_substeps=scenario.ego_substeps,
         delay_slots=max(reaction_steps(scenario), supervision_steps(scenario)) + 1,
+        driver_noise=scenario.ego.driver == "human"
+        and (scenario.ego.human.gap_error_cv > 0 or scenario.ego.human.closing_error_per_s > 0),
         steps=t.steps,
         steps_per_record=t.steps_per_record,
     )
@@ -168,6 +180,14 @@ def params_of(scenario: Scenario) -> Params:
         ),
         supervision_steps=np.int32(supervision_steps(scenario)),
         takeover_ttc_s=f32(hu.takeover_ttc_s or 0.0),
+        anticipation_s=f32(
+            reaction_steps(scenario) * scenario.time.dt_s if hu.anticipates else 0.0
+        ),
+        gap_error_cv=f32(hu.gap_error_cv),
+        closing_error_per_s=f32(hu.closing_error_per_s),
+        error_decay=f32(math.exp(-scenario.time.dt_s / hu.error_correlation_s)),
+        pedal_move_s=f32(hu.pedal_move_s),
+        brake_onset=f32(hu.brake_onset),
     )
     fs = scenario.ego.follower_stopper
     follower = FollowerStopperParams(
@@ -219,6 +239,9 @@ def ego_control_params(scenario: Scenario) -> EgoControlParams:
         controller=controller,
         foot_stiffness_npr=f32(ego.human.foot_stiffness_npr),
         foot_damping_nspr=f32(ego.human.foot_damping_nspr),
+        neural_lag_s=f32(ego.human.neural_lag_s),
+        compliance=f32(ego.human.compliance),
+        compliance_time_s=f32(ego.human.compliance_time_s),
         failure_time_s=f32(ego.failure.time_s if fails else np.inf),
         fed_gap_m=f32(ego.failure.fed_gap_m),
         end_after_control_s=f32(ego.failure.end_after_control_s),
@@ -264,8 +287,9 @@ def check_same_structure(structures: list[Structure]) -> Structure:
                 if getattr(s, f.name) != getattr(first, f.name)
             ]
             # Runs with another reaction delay only need a longer buffer, shorter runs end
-            # inside the longest one (each is tracked and recorded up to its own end).
-            if set(diff) <= {"delay_slots", "steps"}:
+            # inside the longest one (each is tracked and recorded up to its own end), and a
+            # driver without estimation errors ignores the noise drawn for the others.
+            if set(diff) <= {"delay_slots", "steps", "driver_noise"}:
                 continue
             raise ValueError(
                 f"batched scenarios must share {', '.join(diff)} (run {i} differs from run 0)"
@@ -274,6 +298,7 @@ def check_same_structure(structures: list[Structure]) -> Structure:
         first,
         delay_slots=max(s.delay_slots for s in structures),
         steps=max(s.steps for s in structures),
+        driver_noise=any(s.driver_noise for s in structures),
     )
 
 

@@ -19,7 +19,8 @@ from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import EgoInputs, State
 from phantomjam.engine.step import noise_draws, step
 
-Policy = Callable[[Structure, Params, State], tuple[EgoInputs, State]]
+Policy = Callable[[Structure, Params, State, jnp.ndarray], tuple[EgoInputs, State]]
+DRIVER_STREAM = 0x5EED  # fold of the run's key for the driver's own random draws
 
 
 class TrafficFrame(NamedTuple):
@@ -82,9 +83,9 @@ def run(
     n_blocks = structure.records // per_block
 
     def one(state, xs):
-        xi, u = xs
+        xi, eta, u = xs
         if u is None:
-            u, state = policy(structure, params, state)
+            u, state = policy(structure, params, state, eta)
         state, sig = step(structure, params, state, u, xi)
         kept = sig if structure.active_pedals else sig[:_DIRECT_SIGNALS]
         return state, (jnp.stack(kept) if record else None)
@@ -101,9 +102,18 @@ def run(
     def block(state, xs):
         b, u = xs
         steps = b * (per_block * k) + jnp.arange(per_block * k)
-        xi = noise_draws(state.key, steps, structure.vehicles, state.speed_mps.dtype)
+        dtype = state.speed_mps.dtype
+        xi = noise_draws(state.key, steps, structure.vehicles, dtype)
         xi = jnp.reshape(xi, (per_block, k, structure.vehicles))
-        return jax.lax.scan(interval, state, (xi, u), length=per_block)
+        # The driver's estimation errors draw from their own stream, so that switching them on
+        # changes no traffic draw; without them the policy gets zeros (no draw, no cost).
+        if structure.driver_noise:
+            key = jax.random.fold_in(jax.random.wrap_key_data(state.key), DRIVER_STREAM)
+            eta = noise_draws(jax.random.key_data(key), steps, 2, dtype)
+            eta = jnp.reshape(eta, (per_block, k, 2))
+        else:
+            eta = jnp.zeros((per_block, k, 2), dtype)
+        return jax.lax.scan(interval, state, (xi, eta, u), length=per_block)
 
     shaped = (
         None

@@ -30,10 +30,13 @@ class State(NamedTuple):
     controller: ControllerState  # the shared controller's PID states
     taken_over: jnp.ndarray  # bool: the driver has overridden the automation
     control_regained_s: jnp.ndarray  # first brake press after the failure onset, or inf
-    session_end_s: (
-        jnp.ndarray
-    )  # the run's duration; once control is regained, at most that + end_after_control_s
+    session_end_s: jnp.ndarray  # the run's end (duration, or regained + end_after_control_s)
     memory: jnp.ndarray  # (delay_slots, 4) ego driver's perceived (gap, v, v_lead, a_lead)
+    driver_error: jnp.ndarray  # (2,) unit OU processes of the gap and closing-speed errors
+    foot: jnp.ndarray  # int32: the pedal the foot is on or moving to (0 accelerator, 1 brake)
+    foot_transit_s: jnp.ndarray  # time left of the foot's move between the pedals (0: on it)
+    foot_command_rad: jnp.ndarray  # (2,) the foot's lagged command angle on each pedal
+    compliance_rad: jnp.ndarray  # the driver's adaptation of the intended accelerator angle
     collided: jnp.ndarray  # (N,) bool: this vehicle's gap has been < 0
     first_collision_s: jnp.ndarray  # time of the first gap < 0, or inf
     last_standstill_s: jnp.ndarray  # last time any vehicle stood still, or −inf
@@ -75,6 +78,11 @@ def initial_state(scenario: Scenario, structure: Structure) -> State:
         control_regained_s=f32(np.inf),
         session_end_s=f32(scenario.time.duration_s),
         memory=np.tile(obs, (structure.delay_slots, 1)),
+        driver_error=np.zeros(2, dtype=f32),
+        foot=np.int32(0),
+        foot_transit_s=f32(0.0),
+        foot_command_rad=np.zeros(2, dtype=f32),
+        compliance_rad=f32(0.0),
         collided=np.zeros(n, dtype=bool),
         first_collision_s=f32(np.inf),
         last_standstill_s=f32(0.0 if standing else -np.inf),

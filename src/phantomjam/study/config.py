@@ -65,23 +65,66 @@ def _dist(source: str, **kw) -> Distribution:
     return Distribution(source=source, **kw)
 
 
-# The interim participants: the human-like ego of the core issue (a delayed car-following
-# intent through the interim foot and supervisor), its parameters drawn per participant.
-# Keys are dotted scenario fields. Sources in each entry.
+# The virtual participants (MODEL.md §6): the three layers of phantomjam.driver.human and the
+# foot of phantomjam.engine.ego, each parameter drawn per participant. Keys are dotted scenario
+# fields; the source of every distribution is in its entry (docs/validation.md).
 DEFAULT_POPULATION: dict[str, Distribution] = {
+    # car following
     "ego.human.reaction_time_s": _dist(
-        "Green 2000: expected braking reaction 0.7–1.5 s; narrowed around the core issue's 1.0 s",
-        low=0.8,
+        "car-following reaction delay ≈ 0.3–1.0 s (MODEL.md §6; HDM: 0.6–1.2 s, Treiber et al."
+        " 2006); braking reactions 0.7–1.5 s (Green 2000)",
+        low=0.6,
         high=1.2,
     ),
     "ego.human.time_headway_s": _dist(
-        "ACC/IDM human headways ≈ 1–1.5 s (Treiber & Kesting 2013, Table 11.2)", low=1.0, high=1.4
+        "human IDM/ACC time headways 1.0–1.5 s (Treiber & Kesting 2013, Table 11.2)",
+        low=1.0,
+        high=1.5,
+    ),
+    "ego.human.anticipates": _dist(
+        "HDM temporal anticipation over the reaction time (Treiber, Kesting & Helbing 2006)",
+        dist="fixed",
+        value=1.0,
+    ),
+    "ego.human.gap_error_cv": _dist(
+        "HDM V_s = 0.1 (Treiber, Kesting & Helbing 2006)", dist="fixed", value=0.1
+    ),
+    "ego.human.closing_error_per_s": _dist(
+        "HDM r_c = 0.01 s⁻¹ (Treiber, Kesting & Helbing 2006)", dist="fixed", value=0.01
+    ),
+    "ego.human.error_correlation_s": _dist("HDM τ̃ = 20 s", dist="fixed", value=20.0),
+    # the foot
+    "ego.human.pedal_move_s": _dist(
+        "accelerator-to-brake movement time 0.2–0.4 s (MODEL.md §6; Green 2000)", low=0.2, high=0.4
+    ),
+    "ego.human.brake_onset": _dist(
+        "a choice: the foot goes to the brake for more than 2 % of its travel",
+        dist="fixed",
+        value=0.02,
+    ),
+    "ego.human.neural_lag_s": _dist(
+        "neural delay ≈ 40 ms of the foot's command (MODEL.md §6; Abbink et al. 2011)",
+        dist="fixed",
+        value=0.04,
     ),
     "ego.human.foot_stiffness_npr": _dist(
-        "Abbink et al. 2011: relaxed to stiff ankle-foot at the pedal, order 10² N/rad",
-        low=200.0,
-        high=400.0,
+        "ankle stiffness ≈ 10–100 N·m/rad at the 0.2 m pedal arm, relaxed to stiff"
+        " (Abbink et al. 2011, neuromuscular admittance at the gas pedal)",
+        low=50.0,
+        high=500.0,
     ),
+    "ego.human.foot_damping_nspr": _dist(
+        "ankle damping ≈ 0.5–2 N·m·s/rad at the pedal arm (Abbink et al. 2011)", low=2.0, high=10.0
+    ),
+    "ego.human.compliance": _dist(
+        "not measured in the literature: from ignoring the guidance to following it fully",
+        low=0.0,
+        high=1.0,
+    ),
+    "ego.human.compliance_time_s": _dist(
+        "a choice: adaptation to the felt force within about half a second", dist="fixed", value=0.5
+    ),
+    # supervision
     "ego.human.takeover_ttc_s": _dist(
         "time-to-collision at which a supervising driver sees a hazard: braking onsets at"
         " TTC ≈ 3–5 s, < 1.5–2 s judged critical (Van der Horst 1990)",
@@ -205,11 +248,23 @@ class StudyConfig(_Section):
     report: Report = Report()
     population: dict[str, Distribution] = Field(
         default_factory=lambda: dict(DEFAULT_POPULATION),
-        description="Participant parameters: dotted scenario field → distribution.",
+        description="Participant parameters: dotted scenario field → distribution; a table"
+        " here changes the default population (DEFAULT_POPULATION) entry by entry.",
     )
     scenario: dict[str, Any] = Field(
         default_factory=dict, description="The base scenario (a Scenario table)."
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _population_over_defaults(cls, data: Any) -> Any:
+        """A ``population`` table changes the default population entry by entry."""
+        if isinstance(data, dict) and isinstance(data.get("population"), dict):
+            merged: dict[str, Any] = {k: v.model_dump() for k, v in DEFAULT_POPULATION.items()}
+            for key, dist in data["population"].items():
+                merged[key] = dist
+            data = {**data, "population": merged}
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> StudyConfig:

@@ -1,0 +1,109 @@
+"""The virtual participant's layers (MODEL.md §6): perception errors, anticipation, the foot
+between the pedals, compliance and supervision — by hand, as properties, and through the
+engine."""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from phantomjam import simulate_batch, with_updates
+from phantomjam.config import load_scenario
+from phantomjam.driver.human import ACCELERATOR, BRAKE, foot_step, perceived
+from phantomjam.engine.params import params_of
+from phantomjam.study import load_study_config
+from phantomjam.study.protocol import plan
+
+
+def _hp(**fields):
+    sc = load_scenario(overrides=[f"ego.human.{k}={v}" for k, v in fields.items()])
+    return params_of(sc).human
+
+
+def test_perceived_gap_and_closing_speed_by_hand():
+    # HDM errors: gap 20 m seen as 20·exp(0.1·1) = 22.103 m; closing speed v − v_l = 1 m/s seen
+    # as 1 − 20·0.01·(−2) = 1.4 m/s, so the leader as 6 − 1.4 = 4.6 m/s
+    hp = _hp(gap_error_cv=0.1, closing_error_per_s=0.01)
+    obs = jnp.array([20.0, 6.0, 5.0, 0.3])
+    seen = perceived(hp, obs, jnp.array([1.0, -2.0]))
+    np.testing.assert_allclose(seen, [20 * math.exp(0.1), 6.0, 4.6, 0.3], rtol=1e-6)
+    np.testing.assert_allclose(perceived(_hp(), obs, jnp.array([1.0, -2.0])), obs)
+
+
+def test_anticipation_extrapolates_over_the_reaction_time():
+    # T_r = 1.0 s: a gap of 20 m closing at 1 m/s is anticipated as 19 m
+    assert float(_hp(anticipates=True).anticipation_s) == pytest.approx(1.0)
+    assert float(_hp().anticipation_s) == 0.0
+
+
+def test_the_foot_moves_between_the_pedals_and_presses_neither_meanwhile():
+    hp = _hp(pedal_move_s=0.3, brake_onset=0.02)
+    foot, transit = jnp.int32(ACCELERATOR), jnp.float32(0.0)
+    seen = []
+    for _ in range(5):  # the intent asks for 40 % brake from now on
+        foot, transit, acc, brk = foot_step(hp, foot, transit, 0.0, 0.4, 0.1)
+        seen.append(
+            (int(foot), round(float(transit), 3), round(float(acc), 6), round(float(brk), 6))
+        )
+    # 0.3 s of travel (three steps of 0.1 s) with both pedals free, then the brake
+    assert seen == [(BRAKE, 0.3, 0.0, 0.0), (BRAKE, 0.2, 0.0, 0.0), (BRAKE, 0.1, 0.0, 0.0),
+                    (BRAKE, 0.0, 0.0, 0.4), (BRAKE, 0.0, 0.0, 0.4)]  # fmt: skip
+    # light braking below the onset keeps the foot where it is
+    assert foot_step(hp, jnp.int32(ACCELERATOR), 0.0, 0.0, 0.01, 0.1)[0] == ACCELERATOR
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    foot=st.sampled_from([ACCELERATOR, BRAKE]),
+    transit=st.floats(0, 0.4),
+    accel=st.floats(0, 1),
+    brake=st.floats(0, 1),
+    move=st.floats(0, 0.4),
+)
+def test_no_driver_ever_presses_both_pedals(foot, transit, accel, brake, move):
+    hp = _hp(pedal_move_s=move, brake_onset=0.02)
+    _, _, a, b = foot_step(hp, jnp.int32(foot), jnp.float32(transit), accel, brake, 0.1)
+    assert float(a) * float(b) == 0.0 and 0.0 <= float(a) <= 1.0 and 0.0 <= float(b) <= 1.0
+
+
+@pytest.fixture(scope="module")
+def no_failure_runs():
+    """Every session of the default 24-participant study, without the failure."""
+    sessions = plan(load_study_config())
+    scenarios = [with_updates(s.scenario, **{"ego.failure.kind": "none", "time.duration_s": 480.0})
+                 for s in sessions]  # fmt: skip
+    return sessions, simulate_batch(scenarios)
+
+
+def test_without_a_failure_no_condition_collides(no_failure_runs):
+    sessions, runs = no_failure_runs
+    hits = [(s.name, r.summary.first_collision_s) for s, r in zip(sessions, runs, strict=True)
+            if r.summary.collision]  # fmt: skip
+    assert hits == []
+
+
+def test_no_virtual_participant_presses_both_pedals(no_failure_runs):
+    # in manual and haptic only the foot moves the pedals: never both down (2 % of the travel)
+    sessions, runs = no_failure_runs
+    for s, r in zip(sessions, runs, strict=True):
+        if s.condition != "automated":
+            both = np.minimum(r.ego["accel_pedal"], r.ego["brake_pedal"])
+            assert both.max() < 0.02, s.name
+
+
+def test_without_haptic_stiffness_haptic_is_manual():
+    """K_h = 0 makes the haptic pedal the manual one: the participant's haptic run is their
+    manual run, sample for sample, up to the failure (both in one batch, so computed alike)."""
+    s = {p.condition: p.scenario for p in plan(load_study_config(participants=1))}
+    flat = {"ego.controller.haptic_release_npr2": 0.0, "ego.controller.haptic_press_npr2": 0.0}
+    manual, haptic = (with_updates(s[c], **flat, **{"time.duration_s": 480.0})
+                      for c in ("manual", "haptic"))  # fmt: skip
+    a, b = simulate_batch([manual, haptic])
+    for k in ("speed_mps", "gap_m", "accel_pedal", "brake_pedal"):
+        np.testing.assert_array_equal(a.ego[k], b.ego[k])
+    np.testing.assert_array_equal(a.traffic["speed_mps"], b.traffic["speed_mps"])
