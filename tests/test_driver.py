@@ -107,3 +107,20 @@ def test_without_haptic_stiffness_haptic_is_manual():
     for k in ("speed_mps", "gap_m", "accel_pedal", "brake_pedal"):
         np.testing.assert_array_equal(a.ego[k], b.ego[k])
     np.testing.assert_array_equal(a.traffic["speed_mps"], b.traffic["speed_mps"])
+
+
+def test_a_compliant_relaxed_driver_follows_the_guidance():
+    """c = 1 and a relaxed foot (K_f = b_f = 0): in haptic the accelerator tracks the ideal
+    position much better than the same driver's in manual (where nothing guides). Measured for
+    the default study (docs/validation.md): mean |accel − ideal| 0.40 of the travel against
+    0.68 in manual and 0.11 automated."""
+    relax = {"ego.human.compliance": 1.0, "ego.human.foot_stiffness_npr": 0.0,
+             "ego.human.foot_damping_nspr": 0.0, "time.duration_s": 200.0}  # fmt: skip
+    sessions = [s for s in plan(load_study_config(participants=4)) if s.condition != "automated"]
+    runs = simulate_batch([with_updates(s.scenario, **relax) for s in sessions])
+    err = {"manual": [], "haptic": []}
+    for s, r in zip(sessions, runs, strict=True):
+        keep = r.time_s >= 75
+        e = r.ego
+        err[s.condition].append(np.abs(e["accel_pedal"] - e["accel_pedal_ideal"])[keep].mean())
+    assert np.mean(err["haptic"]) < 0.75 * np.mean(err["manual"])

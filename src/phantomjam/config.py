@@ -238,6 +238,13 @@ class HumanDriver(_Section):
     compliance_time_s: float = Field(
         0.5, gt=0, le=10, description="Time constant of that adaptation [s]."
     )
+    compliance_memory_s: float = Field(
+        2.0,
+        gt=0,
+        le=60,
+        description="Off the accelerator nothing guides: the adaptation fades with this time"
+        " constant [s].",
+    )
     takeover_ttc_s: float | None = Field(
         None,
         gt=0,

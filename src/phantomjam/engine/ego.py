@@ -124,6 +124,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     lag = ec.neural_lag_s
     keep = jnp.where(lag > 0.0, jnp.exp(-h / jnp.maximum(lag, 1e-9)), 0.0)
     adapt = h / ec.compliance_time_s
+    forget = h / ec.compliance_memory_s
     per_newton = ec.compliance / jnp.maximum(acc_p.stiffness_npr, 1e-6)
 
     def foot(p, on, command):
@@ -169,8 +170,12 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         # accelerator nothing guides, and δ returns to 0 at 1/τ_c. ΔF = 0 in manual, so manual
         # drivers are unchanged.
         felt = out.accel_force_n - (elastic_force(acc_p, th_a) + acc_p.damping_nspr * w_a)
-        pull = jnp.where(on_a, per_newton * felt + (1.0 - ec.compliance) * delta, delta)
-        delta = jnp.clip(delta - adapt * pull, -acc_p.max_angle_rad, acc_p.max_angle_rad)
+        change = jnp.where(
+            on_a,
+            adapt * (per_newton * felt + (1.0 - ec.compliance) * delta),
+            forget * delta,
+        )
+        delta = jnp.clip(delta - change, -acc_p.max_angle_rad, acc_p.max_angle_rad)
         push, k_f, b_f = foot(acc_p, on_a, phi_a)
         th_a, w_a = pedal_step(
             acc_p,

@@ -91,6 +91,7 @@ class EgoControlParams(NamedTuple):
     neural_lag_s: jnp.ndarray  # 0: none
     compliance: jnp.ndarray
     compliance_time_s: jnp.ndarray
+    compliance_memory_s: jnp.ndarray
     failure_time_s: jnp.ndarray  # inf when no failure (or in manual)
     fed_gap_m: jnp.ndarray
     end_after_control_s: jnp.ndarray
@@ -242,6 +243,7 @@ def ego_control_params(scenario: Scenario) -> EgoControlParams:
         neural_lag_s=f32(ego.human.neural_lag_s),
         compliance=f32(ego.human.compliance),
         compliance_time_s=f32(ego.human.compliance_time_s),
+        compliance_memory_s=f32(ego.human.compliance_memory_s),
         failure_time_s=f32(ego.failure.time_s if fails else np.inf),
         fed_gap_m=f32(ego.failure.fed_gap_m),
         end_after_control_s=f32(ego.failure.end_after_control_s),

@@ -124,6 +124,11 @@ DEFAULT_POPULATION: dict[str, Distribution] = {
     "ego.human.compliance_time_s": _dist(
         "a choice: adaptation to the felt force within about half a second", dist="fixed", value=0.5
     ),
+    "ego.human.compliance_memory_s": _dist(
+        "a choice: without guidance felt, the adaptation fades within a few seconds",
+        dist="fixed",
+        value=2.0,
+    ),
     # supervision
     "ego.human.takeover_ttc_s": _dist(
         "time-to-collision at which a supervising driver sees a hazard: braking onsets at"
