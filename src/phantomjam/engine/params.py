@@ -82,7 +82,7 @@ class FollowerStopperParams(NamedTuple):
 
 
 class EgoControlParams(NamedTuple):
-    """The ego's active pedals, controller, interim foot and failure (scalars)."""
+    """The ego's active pedals, controller, the foot at the pedal rate and failure (scalars)."""
 
     condition: jnp.ndarray  # int32: 0 manual, 1 haptic, 2 automated (unused when direct)
     controller: SharedControlParams
