@@ -3,22 +3,22 @@
 They take plain arrays, so they work on a phantomjam recording (:meth:`SessionData.from_recording`),
 on the live browser mode's recordings and on a lab's own data (:meth:`SessionData.from_csv`).
 
-Windows. The *analysis window* is [0, end] with end the failure time (480 s: the seed's
+Windows. The *analysis window* is [0, end) with end the failure time (480 s: the seed's
 "a lifetime of 480 s means not solved"), the same in every condition; the *transient cut* c
 (App. D) removes [0, c) from the metrics of driving in the jam. Which metric uses what:
 
 =========================  ===============================  ===================================
 metric                     samples                          definition
 =========================  ===============================  ===================================
-ego_speed_sd_mps           ego, [c, end]                    sample SD of the ego's speed (N−1)
-braking_instances          ego, [c, end]                    peaks of the smoothed brake signal,
+ego_speed_sd_mps           ego, [c, end)                    sample SD of the ego's speed (N−1)
+braking_instances          ego, [c, end)                    peaks of the smoothed brake signal,
                                                             peaks within the merge time as one
-mean_speed_sd_mps          all vehicles, [c, end]           mean over vehicles of the speed SD
-jam_lifetime_s             all vehicles, [0, end]           last time any vehicle stands still;
+mean_speed_sd_mps          all vehicles, [c, end)           mean over vehicles of the speed SD
+jam_lifetime_s             all vehicles, [0, end)           last time any vehicle stands still;
                                                             end = not solved
 jam_solved                 —                                lifetime < end
-throughput_vpm             all vehicles, [0, end]           origin crossings per minute
-mean_speed_mps             all vehicles, [c, end]           mean over vehicles of the mean speed
+throughput_vpm             all vehicles, [0, end)           origin crossings per minute
+mean_speed_mps             all vehicles, [c, end)           mean over vehicles of the mean speed
 min_gap_after_failure_m    ego, [failure, session end]      min bumper gap
 collision                  —                                min_gap_after_failure_m < 0
 =========================  ===============================  ===================================

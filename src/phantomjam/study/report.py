@@ -81,14 +81,24 @@ def space_time_panels(recs: dict[str, Recording], participant: int):
     return fig
 
 
-def per_participant(table: pd.DataFrame, conditions):
-    """Seed Fig. 9 style: each metric per condition, a grey line per participant."""
+def _metric_grid(table: pd.DataFrame, draw):
+    """One panel per value metric that has values, three to a row; ``draw(ax, metric)``."""
     names = [m for m in VALUE_METRICS if table[m].notna().any()]
-    cols = 3
-    rows = math.ceil(len(names) / cols)
+    cols, rows = 3, math.ceil(len(names) / 3)
     fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False,
                             constrained_layout=True)  # fmt: skip
     for ax, m in zip(axs.ravel(), names, strict=False):
+        draw(ax, m)
+        ax.set_title(f"{LABELS[m]} [{UNITS[m]}]", fontsize=10)
+    for ax in axs.ravel()[len(names) :]:
+        ax.axis("off")
+    return fig
+
+
+def per_participant(table: pd.DataFrame, conditions):
+    """Seed Fig. 9 style: each metric per condition, a grey line per participant."""
+
+    def draw(ax, m):
         wide = table.pivot(index="participant", columns="condition", values=m)
         conds = [c for c in conditions if c in wide and wide[c].notna().any()]
         x = np.arange(len(conds))
@@ -98,20 +108,14 @@ def per_participant(table: pd.DataFrame, conditions):
             ax.scatter(np.full(len(wide), i), wide[c], s=12, color=COLOURS.get(c), zorder=3)
         ax.set_xticks(x, conds)
         ax.set_xlim(-0.4, len(conds) - 0.6)
-        ax.set_title(f"{LABELS[m]} [{UNITS[m]}]", fontsize=10)
-    for ax in axs.ravel()[len(names) :]:
-        ax.axis("off")
-    return fig
+
+    return _metric_grid(table, draw)
 
 
 def boxplots(table: pd.DataFrame, conditions):
     """Seed Figs 22–28: a boxplot per metric and condition."""
-    names = [m for m in VALUE_METRICS if table[m].notna().any()]
-    cols = 3
-    rows = math.ceil(len(names) / cols)
-    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False,
-                            constrained_layout=True)  # fmt: skip
-    for ax, m in zip(axs.ravel(), names, strict=False):
+
+    def draw(ax, m):
         data = [(c, table.loc[table.condition == c, m].dropna()) for c in conditions]
         data = [(c, d) for c, d in data if len(d)]
         bp = ax.boxplot([d.to_numpy() for _, d in data], patch_artist=True)
@@ -119,10 +123,8 @@ def boxplots(table: pd.DataFrame, conditions):
         for patch, (c, _) in zip(bp["boxes"], data, strict=True):
             patch.set_facecolor(COLOURS.get(c, "white"))
             patch.set_alpha(0.5)
-        ax.set_title(f"{LABELS[m]} [{UNITS[m]}]", fontsize=10)
-    for ax in axs.ravel()[len(names) :]:
-        ax.axis("off")
-    return fig
+
+    return _metric_grid(table, draw)
 
 
 def gap_after_failure(gaps: dict[str, list[tuple[np.ndarray, np.ndarray]]], failure_s: float):
