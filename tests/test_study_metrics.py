@@ -125,6 +125,11 @@ def test_session_metrics_windows():
     keep = (np.arange(0, 60, DT) >= 5 - 1e-6) & (np.arange(0, 60, DT) < 30 - 1e-6)
     assert m["ego_speed_sd_mps"] == pytest.approx(speed_sd(5 + np.sin(np.arange(0, 60, DT)[keep])))
     assert m["braking_instances"] == 1  # the press at 40 s is after the window
+    # vehicle 1 in [5, 30): 50 samples at 0 m/s, then 200 at 5 m/s → mean 4 m/s and sample SD
+    # √((50·4² + 200·1²)/249) = √(1000/249); vehicle 0 is the ego, 5 + sin t
+    ego_v = 5 + np.sin(np.arange(0, 60, DT)[keep])
+    assert m["mean_speed_mps"] == pytest.approx((ego_v.mean() + 4.0) / 2)
+    assert m["mean_speed_sd_mps"] == pytest.approx((speed_sd(ego_v) + math.sqrt(1000 / 249)) / 2)
     assert m["jam_lifetime_s"] == pytest.approx(9.9) and m["jam_solved"] == 1.0
     assert m["min_gap_after_failure_m"] == pytest.approx(8 - 29.9) and m["collision"] == 1.0
     none = session_metrics(_session(None), 5.0, 30.0, MetricParams())
