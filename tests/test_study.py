@@ -121,6 +121,16 @@ def test_a_corrupted_run_is_named_and_the_report_is_kept(small_study, tmp_path):
     assert result.exit_code == 2 and "ego.parquet is corrupted" in result.output
 
 
+def test_a_folder_without_study_json_is_refused(small_study, tmp_path):
+    import shutil
+
+    d = tmp_path / "half"
+    shutil.copytree(small_study.directory, d)
+    (d / "study.json").unlink()  # as after a study that failed half way
+    with pytest.raises(RecordingError, match="study.json is missing"):
+        analyse(d, echo=lambda *_: None)
+
+
 def test_study_cli_rejects_a_bad_field():
     result = CliRunner().invoke(app, ["study", "--participants", "0"])
     assert result.exit_code == 2 and "participants" in result.output

@@ -34,6 +34,8 @@ def test_mcnemar_exact_and_no_discordant_pairs():
     # exact: two-sided binomial, 7 of 7 one way → 2·0.5⁷ = 0.015625
     assert mcnemar(7, 0, exact=True)["p"] == pytest.approx(0.015625)
     assert mcnemar(0, 0) == {"test": "McNemar χ²", "statistic": 0.0, "df": 1, "p": 1.0}
+    # b = c: no evidence either way (the corrected formula alone would say 1/(2b) = 0.25)
+    assert (mcnemar(2, 2)["statistic"], mcnemar(2, 2)["p"]) == (0.0, 1.0)
 
 
 def test_paired_mcnemar_counts_discordant_pairs():

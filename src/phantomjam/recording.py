@@ -116,7 +116,8 @@ class Recording:
             ego_signals[k] = ego_signals[k].astype(bool)
         if time_s.size and time_s[-1] >= end - 0.5 * dt:
             # the end rule cut the session, or a batch ran past its duration: keep its own part
-            keep, keep_t = time_s < end, traffic_time_s < end
+            # samples strictly before the end, to half a step (end is float32)
+            keep, keep_t = time_s < end - 0.5 * dt, traffic_time_s < end - 0.5 * dt
             time_s, traffic_time_s = time_s[keep], traffic_time_s[keep_t]
             ego_signals = {k: x[keep] for k, x in ego_signals.items()}
             traffic = {k: x[keep_t] for k, x in traffic.items()}

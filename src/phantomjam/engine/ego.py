@@ -10,20 +10,20 @@ Two forms, chosen by ``structure.active_pedals``:
   on each pedal, both pedals' physics (phantomjam.pedal) and the car; the pedal angles are what
   reach the car.
 
-The foot at the pedal rate (the virtual participant's second layer, MODEL.md §6). When the
-driver intends to press a pedal, the foot pushes with the force the normal pedal needs at the
-command angle φ, F0 + K·φ, plus a neuromuscular spring-damper K_f·(φ − θ) − b_f·θ̇ around it;
-otherwise it is off that pedal. φ follows the intended angle through a first-order lag (the
-neural delay, ``ego.human.neural_lag_s``). The driver's intention is their own plus an
-adaptation δ (an accelerator angle; the policy adds it to the whole pedal intention, so it also
-shapes when the foot goes to the brake): a compliant driver lets the guidance force they feel on
-the accelerator beyond the normal pedal's move their intention, dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c
-— c = 0 ignores it, c = 1 follows it until it vanishes (at the ideal angle); off the
-accelerator δ returns to 0 at 1/τ_c. A stiff foot (high K_f) holds its angle against the
-haptic force; a relaxed one yields. In ``automated`` the feet are off both pedals until the
-driver takes over (``EgoInputs.takeover``, from the driver's supervision,
-phantomjam.driver.human); from then on the automation is overridden for the rest of the session
-(the seed's takeover): both pedals are the manual ones and the driver's own intent drives them.
+The foot at the pedal rate (the virtual participant's second layer, MODEL.md §6). When the driver
+intends to press a pedal, the foot pushes with the force the normal pedal needs at the command
+angle φ, F0 + K·φ, plus a neuromuscular spring-damper K_f·(φ − θ) − b_f·θ̇ around it; otherwise it
+is off that pedal. φ follows the intended angle through a first-order lag (the neural delay,
+``ego.human.neural_lag_s``). The driver's intention is their own plus an adaptation δ (an
+accelerator angle; the policy adds it to the whole pedal intention, so it also shapes when the foot
+goes to the brake): a compliant driver lets the guidance force they feel on the accelerator beyond
+the normal pedal's move their intention, dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c — c = 0 ignores it,
+c = 1 follows it until it vanishes (at the ideal angle); off the accelerator δ fades to 0 with the
+memory time τ_m (``compliance_memory_s``). A stiff foot (high K_f) holds its angle against the
+haptic force; a relaxed one yields. In ``automated`` the feet are off both pedals until the driver
+takes over (``EgoInputs.takeover``, from the driver's supervision, phantomjam.driver.human); from
+then on the automation is overridden for the rest of the session (the seed's takeover): both pedals
+are the manual ones and the driver's own intent drives them.
 """
 
 from __future__ import annotations
@@ -167,8 +167,8 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         # Compliance: the force felt beyond what the normal pedal gives at this angle and rate
         # (the guidance), while the foot is on the accelerator, moves the intention until it
         # vanishes (c = 1) or part way (c < 1): dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c. Off the
-        # accelerator nothing guides, and δ returns to 0 at 1/τ_c. ΔF = 0 in manual, so manual
-        # drivers are unchanged.
+        # accelerator nothing guides, and δ fades with the memory time τ_m. ΔF = 0 in manual,
+        # so manual drivers are unchanged.
         felt = out.accel_force_n - (elastic_force(acc_p, th_a) + acc_p.damping_nspr * w_a)
         change = jnp.where(
             on_a,

@@ -61,6 +61,8 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
 
     t_new = (state.step + 1).astype(params.dt_s.dtype) * params.dt_s
     gap_new = kinematics.gaps(pos, params.vehicle_length_m, params.ring_length_m)
+    # A run in a batch of longer runs stops being tracked at its own end.
+    running = t_new <= state.session_end_s + 0.5 * params.dt_s
     if structure.active_pedals:
         # After the failure, the driver has regained control at their first brake press (5 %
         # of the travel, with a foot on the pedal); the session ends end_after_control_s
@@ -68,7 +70,7 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         sig = ego.signals
         braking = sig.driver_in_control & (sig.brake_pedal > 0.05)
         regained = jnp.where(
-            jnp.isinf(state.control_regained_s) & sig.failure_active & braking,
+            jnp.isinf(state.control_regained_s) & sig.failure_active & braking & running,
             t_new,
             state.control_regained_s,
         )
@@ -77,8 +79,6 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         )
     else:  # no controller, no failure: the session runs to its duration
         regained, session_end = state.control_regained_s, state.session_end_s
-    # A run in a batch of longer runs stops being tracked at its own end.
-    running = t_new <= state.session_end_s + 0.5 * params.dt_s
     hit = (gap_new < 0.0) & running
     first_collision = jnp.where(
         jnp.isinf(state.first_collision_s) & hit.any(), t_new, state.first_collision_s

@@ -53,6 +53,10 @@ def read_answers(path: str | Path) -> pd.DataFrame:
     if bad.any():
         row = int(np.flatnonzero(bad.to_numpy())[0]) + 2  # 1-based, after the header
         raise RecordingError(f"{p} line {row}: answers must be integers in −2…+2")
+    dup = df.duplicated(["participant", "system"])
+    if dup.any():
+        row = int(np.flatnonzero(dup.to_numpy())[0]) + 2
+        raise RecordingError(f"{p} line {row}: a second answer of the same participant and system")
     df[list(ITEMS)] = vals.astype(int)
     df["system"] = df["system"].astype(str)
     return df

@@ -150,7 +150,10 @@ class Session(_Section):
 
     duration_s: float = Field(480.0, gt=0, le=7200, description="Session length [s]. Seed: 480 s.")
     failure_time_s: float | None = Field(
-        None, gt=0, description="Failure onset in haptic and automated [s]; default duration_s."
+        None,
+        gt=0,
+        le=7200,
+        description="Failure onset in haptic and automated [s]; default duration_s.",
     )
     after_failure_cap_s: float = Field(
         60.0,

@@ -71,7 +71,9 @@ def compare_with_seed(stats: pd.DataFrame, metrics: pd.DataFrame, cfg) -> pd.Dat
         m = mine.iloc[0]
         direction = _direction(m["mean_diff"])
         sig, seed_sig = bool(m["p"] < alpha), f["p"] < alpha
-        if f["direction"] == 0:
+        if not np.isfinite(m["p"]):
+            direction_agrees = None  # no test (e.g. identical differences): nothing to compare
+        elif f["direction"] == 0:
             direction_agrees = not sig
         else:
             direction_agrees = direction == f["direction"]

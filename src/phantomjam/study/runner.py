@@ -64,6 +64,9 @@ def run_study(
     out = Path(out_dir)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     plans = protocol.plan(cfg)
+    # study.json is written last and marks a complete study: without it `report` refuses the
+    # folder, so a run that fails half way never leaves old tables beside new runs.
+    (out / "study.json").unlink(missing_ok=True)
     # One compiled program for the whole study: the sessions of every condition share a batch
     # (shorter ones end inside it), in chunks of one size (the last padded with repeats, whose
     # results are dropped), so memory stays bounded and nothing recompiles.
@@ -127,12 +130,14 @@ def analyse(directory: str | Path, echo: Callable = print) -> StudyResult:
         keys = ("participant", "condition", "position", "transient_end_s")
         rows.append({**{k: getattr(row, k) for k in keys}, **m})
     table = pd.DataFrame(rows)
-    s = stats.compare(table, cfg.conditions, cfg.statistics.mcnemar_exact, cfg.statistics.holm)
+    s = stats.compare(table, cfg.conditions, cfg.statistics.mcnemar_exact)
     scores = None
     if cfg.acceptance.answers_csv is not None:
         answers = acceptance.read_answers(cfg.acceptance.answers_csv)
         scores = acceptance.score(answers, cfg.acceptance.sign_vector)
         s = pd.concat([s, acceptance_stats(scores)], ignore_index=True)
+    if cfg.statistics.holm:
+        s = stats.holm_correct(s)
     f = findings.compare_with_seed(s, table, cfg)
     _write_csv(table, d / "metrics.csv")
     _write_csv(s, d / "stats.csv")

@@ -5,8 +5,9 @@
   differences);
 * binary metrics (jam solved, collision): McNemar's χ² with continuity correction,
   (|b − c| − 1)²/(b + c) on 1 degree of freedom, b = pairs with the event in a only, c = in b
-  only; the exact binomial test as an option. With no discordant pair (b = c = 0) there is no
-  evidence either way: χ² = 0, p = 1;
+  only; the exact binomial test as an option. With as many discordant pairs one way as the
+  other (b = c, no discordant pair included) there is no evidence either way: χ² = 0, p = 1
+  (R's mcnemar.test; the corrected formula would give 1/(2b));
 * Holm's step-down correction over a metric's comparisons, as an option.
 
 A comparison uses the participants with a value in both conditions (the failure metrics exist
@@ -67,7 +68,7 @@ def mcnemar(b: int, c: int, exact: bool = False) -> dict:
     """McNemar's test from the discordant counts: χ² with continuity correction, or the exact
     binomial test. Seed Table 2: (b, c) = (7, 0) → χ² = 36/7 = 5.142857, p = 0.023342."""
     b, c = int(b), int(c)
-    if b + c == 0:
+    if b == c:  # no evidence either way (R's mcnemar.test: no correction, χ² = 0)
         return {"test": "McNemar exact" if exact else "McNemar χ²", "statistic": 0.0, "df": 1,
                 "p": 1.0}  # fmt: skip
     res = sm_mcnemar([[0, b], [c, 0]], exact=exact, correction=True)
@@ -125,10 +126,15 @@ def compare(
             else:
                 rows.append({**base, **paired_t(pair[a], pair[b])})
     df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
-    if holm and not df.empty:
-        for (_, _), idx in df.groupby(["metric", "test"]).groups.items():
-            p = df.loc[idx, "p"]
-            ok = p.notna()
-            if ok.any():
-                df.loc[p[ok].index, "p_holm"] = multipletests(p[ok], method="holm")[1]
+    return holm_correct(df) if holm else df
+
+
+def holm_correct(df: pd.DataFrame) -> pd.DataFrame:
+    """Holm's step-down correction over each metric's comparisons (per test), in p_holm."""
+    df = df.copy()
+    for _, idx in df.groupby(["metric", "test"]).groups.items():
+        p = df.loc[idx, "p"]
+        ok = p.notna()
+        if ok.any():
+            df.loc[p[ok].index, "p_holm"] = multipletests(p[ok], method="holm")[1]
     return df
