@@ -131,6 +131,22 @@ def test_a_folder_without_study_json_is_refused(small_study, tmp_path):
         analyse(d, echo=lambda *_: None)
 
 
+def test_acceptance_answers_join_the_report(small_study, tmp_path):
+    import shutil
+
+    d = tmp_path / "vdl"
+    shutil.copytree(small_study.directory, d)
+    rows = [{"participant": p, "system": sys, **{f"item{i}": (p + i) % 5 - 2 for i in range(1, 10)}}
+            for p in (1, 2) for sys in ("haptic", "automated")]  # fmt: skip
+    pd.DataFrame(rows).to_csv(tmp_path / "vdl.csv", index=False)
+    result = CliRunner().invoke(app, ["report", str(d), "--acceptance", str(tmp_path / "vdl.csv")])
+    assert result.exit_code == 0, result.output
+    s = pd.read_csv(d / "stats.csv")
+    assert set(s[s.metric.str.startswith("vdl_")].metric) == {"vdl_usefulness", "vdl_satisfaction"}
+    assert (d / "figures" / "acceptance.png").exists()
+    assert "acceptance.png" in (d / "report.html").read_text(encoding="utf-8")
+
+
 def test_study_cli_rejects_a_bad_field():
     result = CliRunner().invoke(app, ["study", "--participants", "0"])
     assert result.exit_code == 2 and "participants" in result.output

@@ -61,13 +61,19 @@ def study(
 
 
 @app.command()
-def report(directory: Annotated[Path, typer.Argument(help="A study folder.")]) -> None:
+def report(
+    directory: Annotated[Path, typer.Argument(help="A study folder.")],
+    acceptance: Annotated[
+        Path | None,
+        typer.Option(help="Van der Laan answers CSV (participant, system, item1…item9)."),
+    ] = None,
+) -> None:
     """Rebuild metrics, statistics and report.html of a study folder from its saved runs,
-    without simulating."""
+    without simulating (optionally with the participants' Van der Laan answers)."""
     from phantomjam.study import analyse
 
     try:
-        analyse(directory, echo=typer.echo)
+        analyse(directory, echo=typer.echo, answers_csv=acceptance)
     except (ConfigError, RecordingError) as e:
         raise _fail(str(e)) from None
 

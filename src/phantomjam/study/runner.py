@@ -57,8 +57,8 @@ class StudyResult:
 def run_study(
     cfg: StudyConfig, out_dir: str | Path, progress: bool = True, echo: Callable = print
 ) -> StudyResult:
-    """Simulate every session (one batched engine call per condition), write the runs and
-    the protocol, then analyse the folder."""
+    """Simulate every session (batched engine calls of one compiled program), write the runs
+    and the protocol, then analyse the folder."""
     from phantomjam.simulation import simulate_batch
 
     out = Path(out_dir)
@@ -106,12 +106,18 @@ def read_study(directory: str | Path) -> tuple[StudyConfig, pd.DataFrame]:
     return cfg, sessions
 
 
-def analyse(directory: str | Path, echo: Callable = print) -> StudyResult:
-    """Metrics, statistics, the findings table and the report of a study folder."""
+def analyse(
+    directory: str | Path, echo: Callable = print, answers_csv: str | Path | None = None
+) -> StudyResult:
+    """Metrics, statistics, the findings table and the report of a study folder;
+    ``answers_csv`` adds (or replaces) the Van der Laan answers of the study's config."""
     from phantomjam.study import report
 
     d = Path(directory)
     cfg, sessions = read_study(d)
+    if answers_csv is not None:
+        acc = cfg.acceptance.model_copy(update={"answers_csv": Path(answers_csv)})
+        cfg = cfg.model_copy(update={"acceptance": acc})
     end_s = min(cfg.session.duration_s, cfg.session.failure_s)
     data = {}
     for run in sessions["run"]:
