@@ -92,6 +92,7 @@ def test_small_study_writes_every_table(small_study):
     assert {"metric", "comparison", "test", "statistic", "p", "ci_low", "cohen_dz"} <= set(s)
     html = (d / "report.html").read_text(encoding="utf-8")
     assert html.count("data:image/png;base64,") >= 5 and "fill in no" in html
+    assert "<h2>Participants</h2>" in html and "reaction_time_s" in html
     assert json.loads((d / "study.json").read_text())["config"]["participants"] == 2
     manual = pd.read_parquet(d / "runs" / "sub-01_cond-manual" / "ego.parquet")
     assert manual.time_s.iloc[-1] == pytest.approx(39.9)  # ended at its own length in the batch

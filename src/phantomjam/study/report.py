@@ -203,6 +203,18 @@ def findings_rows(f: pd.DataFrame) -> list[list[str]]:
     return rows
 
 
+def participant_rows(sessions: pd.DataFrame):
+    """(head, rows): one row per participant, its order and its drawn parameters."""
+    params = [c for c in sessions.columns if c.startswith(("ego.", "traffic.", "ring.", "time."))]
+    varying = [c for c in params if sessions[c].nunique() > 1]
+    head = ["participant", "order", *(c.split(".")[-1] for c in varying)]
+    rows = []
+    for p, g in sessions.groupby("participant", sort=True):
+        order = " → ".join(g.sort_values("position").condition)
+        rows.append([str(p), order, *(_fmt(float(g[c].iloc[0]), 3) for c in varying)])
+    return head, rows
+
+
 FINDINGS_HEAD = ["finding", "test", "seed (stat, p)", "this run (stat, p)", "direction",
                  "significance", "seed source"]  # fmt: skip
 
@@ -349,6 +361,9 @@ difference, none is significant here); significance ✓: p &lt; α in both or in
 {_html_table(["metric", *cfg.conditions], summary_table(result.metrics, cfg.conditions))}
 <h2>Statistics</h2>
 {_html_table(stats_head, stats_rows)}
+<h2>Participants</h2>
+<p>Each participant's drawn parameters (the same in all its conditions) and its order.</p>
+{_html_table(*participant_rows(result.sessions))}
 <h2>Acceptance</h2>
 {vdl}
 <h2>Figures</h2>
