@@ -336,6 +336,9 @@ class Controller(_Section):
     )
 
 
+FAILURE_CONDITIONS = ("haptic", "automated")  # the conditions in which the automation fails
+
+
 class Failure(_Section):
     """The silent automation failure (seed §III.1): the controller is fed a gap of 1000 m."""
 
@@ -410,6 +413,12 @@ class Scenario(_Section):
         if self.time.ego_substeps is not None:
             return self.time.ego_substeps
         return 1 if self.ego.condition == "direct" else max(1, round(self.time.dt_s / 0.001))
+
+    @property
+    def failure_time_s(self) -> float | None:
+        """Onset of the silent failure in this session, None if it has none."""
+        f = self.ego.failure
+        return f.time_s if f.kind != "none" and self.ego.condition in FAILURE_CONDITIONS else None
 
     @property
     def jam_gap_m(self) -> float:

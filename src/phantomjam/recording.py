@@ -146,7 +146,7 @@ class Recording:
     def manifest(self) -> dict[str, Any]:
         return {
             "format": "phantomjam.recording/1",
-            "package_version": _version(),
+            "package_version": package_version(),
             "git_revision": _git_revision(),
             "seed": self.scenario.seed,
             "scenario": self.scenario.model_dump(mode="json"),
@@ -260,7 +260,7 @@ def read_csv(path: str | Path, columns: tuple[str, ...] = ()) -> pd.DataFrame:
     return df
 
 
-def _version() -> str:
+def package_version() -> str:
     try:
         return metadata.version("phantomjam")
     except metadata.PackageNotFoundError:

@@ -74,12 +74,12 @@ def plot_recording(rec: Recording, out_dir: str | Path) -> list[Path]:
     paths = []
     fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
     space_time(rec, ax)
-    paths.append(_save(fig, out / "space_time.png"))
-    paths.append(_save(ego_signals(rec), out / "ego.png"))
+    paths.append(save_figure(fig, out / "space_time.png"))
+    paths.append(save_figure(ego_signals(rec), out / "ego.png"))
     return paths
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
     tmp = path.with_name(f".{path.name}.tmp.png")
     try:
         fig.savefig(tmp, dpi=130)

@@ -135,6 +135,12 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         push = jnp.where(on, p.preload_n + p.stiffness_npr * command, 0.0) + k_f * command
         return push, k_f, jnp.where(on, ec.foot_damping_nspr, 0.0)
 
+    def press(p, on, command, angle, rate, elastic_n, tangent_npr, damping_nspr):
+        """One pedal over a substep: the loader's reaction plus the foot on it."""
+        push, k_f, b_f = foot(p, on, command)
+        return pedal_step(p, angle, rate, push, elastic_n + k_f * angle, tangent_npr + k_f,
+                          damping_nspr + b_f, h)  # fmt: skip
+
     def control(cs, elapsed, dx, v, th_a, w_a, th_b, w_b):
         # The gap at the fast rate: the leader moves on at its speed (its speed held over the
         # traffic step), the ego by its own integrated motion. Holding the leader's *position*
@@ -176,28 +182,10 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
             forget * delta,
         )
         delta = jnp.clip(delta - change, -acc_p.max_angle_rad, acc_p.max_angle_rad)
-        push, k_f, b_f = foot(acc_p, on_a, phi_a)
-        th_a, w_a = pedal_step(
-            acc_p,
-            th_a,
-            w_a,
-            push,
-            out.accel_elastic_n + k_f * th_a,
-            out.accel_tangent_npr + k_f,
-            out.accel_damping_nspr + b_f,
-            h,
-        )
-        push, k_f, b_f = foot(brk_p, on_b, phi_b)
-        th_b, w_b = pedal_step(
-            brk_p,
-            th_b,
-            w_b,
-            push,
-            out.brake_elastic_n + k_f * th_b,
-            out.brake_tangent_npr + k_f,
-            out.brake_damping_nspr + b_f,
-            h,
-        )
+        th_a, w_a = press(acc_p, on_a, phi_a, th_a, w_a, out.accel_elastic_n,
+                          out.accel_tangent_npr, out.accel_damping_nspr)  # fmt: skip
+        th_b, w_b = press(brk_p, on_b, phi_b, th_b, w_b, out.brake_elastic_n,
+                          out.brake_tangent_npr, out.brake_damping_nspr)  # fmt: skip
         ddx, v, force = _car_substep(
             vp, force, th_a / acc_p.max_angle_rad, th_b / brk_p.max_angle_rad, v, h
         )

@@ -234,7 +234,7 @@ def ego_control_params(scenario: Scenario) -> EgoControlParams:
         accel_pedal=pedal(ego.accelerator),
         brake_pedal=pedal(ego.brake),
     )
-    fails = ego.failure.kind != "none" and ego.condition in ("haptic", "automated")
+    onset = scenario.failure_time_s
     return EgoControlParams(
         condition=np.int32(CONDITIONS.index(ego.condition) if ego.condition in CONDITIONS else 0),
         controller=controller,
@@ -244,7 +244,7 @@ def ego_control_params(scenario: Scenario) -> EgoControlParams:
         compliance=f32(ego.human.compliance),
         compliance_time_s=f32(ego.human.compliance_time_s),
         compliance_memory_s=f32(ego.human.compliance_memory_s),
-        failure_time_s=f32(ego.failure.time_s if fails else np.inf),
+        failure_time_s=f32(np.inf if onset is None else onset),
         fed_gap_m=f32(ego.failure.fed_gap_m),
         end_after_control_s=f32(ego.failure.end_after_control_s),
     )

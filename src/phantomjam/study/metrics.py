@@ -75,8 +75,6 @@ class SessionData:
 
     @classmethod
     def from_recording(cls, rec: Recording) -> SessionData:
-        f = rec.scenario.ego.failure
-        fails = f.kind != "none" and rec.scenario.ego.condition in ("haptic", "automated")
         return cls(
             time_s=rec.time_s,
             speed_mps=rec.ego["speed_mps"],
@@ -86,7 +84,7 @@ class SessionData:
             traffic_speed_mps=rec.traffic["speed_mps"],
             traffic_position_m=rec.traffic["position_m"],
             ring_length_m=rec.scenario.ring.length_m,
-            failure_time_s=f.time_s if fails else None,
+            failure_time_s=rec.scenario.failure_time_s,
         )
 
     @classmethod

@@ -23,10 +23,8 @@ import math
 
 import numpy as np
 
-from phantomjam.config import ConfigError, Scenario, build
+from phantomjam.config import FAILURE_CONDITIONS, ConfigError, Scenario, build
 from phantomjam.study.config import StudyConfig
-
-FAILURE_CONDITIONS = ("haptic", "automated")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,9 +74,12 @@ def session_length_s(cfg: StudyConfig, condition: str) -> float:
     return s.failure_s + s.after_failure_cap_s if condition in FAILURE_CONDITIONS else s.duration_s
 
 
-def session_scenario(cfg: StudyConfig, participant: Participant, condition: str) -> Scenario:
-    """The base scenario with this session's condition, clock, failure and participant."""
-    base = cfg.base_scenario().model_dump()
+def session_scenario(
+    cfg: StudyConfig, participant: Participant, condition: str, base: Scenario | None = None
+) -> Scenario:
+    """The base scenario (``cfg.base_scenario()`` unless given) with this session's condition,
+    clock, failure and participant."""
+    base = (cfg.base_scenario() if base is None else base).model_dump()
     fails = condition in FAILURE_CONDITIONS
     length = session_length_s(cfg, condition)
     dt = base["time"]["dt_s"]
@@ -113,8 +114,8 @@ def session_scenario(cfg: StudyConfig, participant: Participant, condition: str)
 
 def plan(cfg: StudyConfig) -> list[SessionPlan]:
     """Every session of the study, participant by participant, in each one's order."""
-    out = []
+    out, base = [], cfg.base_scenario()
     for p in participants(cfg):
         for pos, cond in enumerate(p.order, start=1):
-            out.append(SessionPlan(p, cond, pos, session_scenario(cfg, p, cond)))
+            out.append(SessionPlan(p, cond, pos, session_scenario(cfg, p, cond, base)))
     return out

@@ -16,7 +16,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from phantomjam.analysis.plots import _save, space_time  # noqa: E402
+from phantomjam.analysis.plots import save_figure, space_time  # noqa: E402
+from phantomjam.config import FAILURE_CONDITIONS  # noqa: E402
 from phantomjam.recording import Recording, atomic_write_text  # noqa: E402
 from phantomjam.study.findings import LABELS  # noqa: E402
 from phantomjam.study.metrics import BINARY_METRICS, METRICS  # noqa: E402
@@ -60,9 +61,9 @@ def participant_signals(recs: dict[str, Recording], cut_s: float, participant: i
             axs[3, j].plot(tt[kt], v[kt, idx], lw=0.6, color=c, label=name)
         axs[0, j].set_title(cond)
         axs[3, j].set_xlabel("time [s]")
-        if r.scenario.ego.condition in ("haptic", "automated"):
+        if r.scenario.failure_time_s is not None:
             for ax in axs[:, j]:
-                ax.axvline(r.scenario.ego.failure.time_s, color="grey", ls="--", lw=0.7)
+                ax.axvline(r.scenario.failure_time_s, color="grey", ls="--", lw=0.7)
     for i, lab in enumerate(("gap [m]", "ego speed [m/s]", "pedal input [-]\n(+accel, −brake)",
                              "speed [m/s]")):  # fmt: skip
         axs[i, 0].set_ylabel(lab)
@@ -289,7 +290,7 @@ def write_report(result, data) -> Path:
         ("boxplots.png", "Boxplots per metric and condition (seed Figs 11, 22–28).",
          boxplots(table, cfg.conditions)),
     ]  # fmt: skip
-    failing = [c for c in cfg.conditions if c in ("haptic", "automated")]
+    failing = [c for c in cfg.conditions if c in FAILURE_CONDITIONS]
     if failing:
         gaps = {c: [(data[runs[(q, c)]].time_s, data[runs[(q, c)]].gap_m)
                     for q in sorted(table.participant.unique())] for c in failing}  # fmt: skip
@@ -303,7 +304,7 @@ def write_report(result, data) -> Path:
     for name, caption, fig in figures:
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110)
-        _save(fig, figs_dir / name)
+        save_figure(fig, figs_dir / name)
         images.append((name, caption, base64.b64encode(buf.getvalue()).decode("ascii")))
     atomic_write_text(result.report, _html(result, images))
     return result.report

@@ -30,8 +30,8 @@ from phantomjam.config import ConfigError, build
 from phantomjam.recording import (
     Recording,
     RecordingError,
-    _version,
     atomic_write_text,
+    package_version,
     read_csv,
 )
 from phantomjam.study import acceptance, findings, metrics, protocol, stats
@@ -85,7 +85,7 @@ def run_study(
                "position": p.position, "run": p.name, "seed": p.participant.seed}  # fmt: skip
         rows.append({**row, **p.participant.parameters})
     _write_csv(pd.DataFrame(rows), out / "sessions.csv")
-    manifest = {"format": STUDY_FORMAT, "package_version": _version(),
+    manifest = {"format": STUDY_FORMAT, "package_version": package_version(),
                 "config": cfg.model_dump(mode="json")}  # fmt: skip
     atomic_write_text(out / "study.json", json.dumps(manifest, indent=2) + "\n")
     return analyse(out, echo=echo)
