@@ -6,11 +6,12 @@
 (100, 21)
 """
 
-from phantomjam.engine.devices import use_all_cpu_cores
+from phantomjam.engine.devices import compile_loops_whole, use_all_cpu_cores
 
-# One XLA CPU device per core, so that batches use the whole machine (harmless on a GPU and a
-# no-op if the embedding program has already started JAX).
+# One XLA CPU device per core, so that batches use the whole machine, and every loop compiled
+# as one function (harmless on a GPU; no-ops if the embedding program has already started JAX).
 use_all_cpu_cores()
+compile_loops_whole()
 
 from phantomjam.config import ConfigError, Scenario, load_scenario, with_updates  # noqa: E402
 from phantomjam.recording import Recording, RecordingError, Summary  # noqa: E402

@@ -46,7 +46,7 @@ def follower_stopper(
     dx0 = jnp.asarray(dx0_m)
     d = jnp.asarray(decel_mps2)
     dv_minus = jnp.minimum(vl - v, 0.0)
-    dx1, dx2, dx3 = (dx0[..., k] + dv_minus**2 / (2.0 * d[..., k]) for k in range(3))
+    dx1, dx2, dx3 = (dx0[..., k] + dv_minus**2 * (0.5 / d[..., k]) for k in range(3))
     v_ref = v if variant == "seed" else jnp.minimum(jnp.maximum(vl, 0.0), u)
     region2 = v_ref * (gap - dx1) / (dx2 - dx1)
     region3 = v_ref + (u - v_ref) * (gap - dx2) / (dx3 - dx2)

@@ -40,8 +40,8 @@ def pid_init(shape=()) -> PIDState:
 
 def pid_step(gains: PIDGains, state: PIDState, error, dt):
     """One controller update; returns (output in [0, 1], new state)."""
-    derivative = (gains.derivative_filter_s * state.derivative + error - state.previous_error) / (
-        gains.derivative_filter_s + dt
+    derivative = (gains.derivative_filter_s * state.derivative + error - state.previous_error) * (
+        1.0 / (gains.derivative_filter_s + dt)
     )
     integral = state.integral + error * dt
     raw = gains.kp * error + gains.ki * integral + gains.kd * derivative

@@ -3,6 +3,12 @@ pedal rate — what a real rig calls at 1 kHz and the live mode each frame; no s
 
 Per call: FollowerStopper v_cmd (eq. 1–2) → switching logic (eq. 3) → two PIDs (Table 1) →
 ideal pedal positions → the force each control-loaded pedal applies in the chosen condition.
+The two halves are also separate: :func:`guide` (the controller: v_cmd and the ideal positions,
+the *guidance*) and :func:`render` (the loaders: each pedal's reaction to a guidance at its
+current angle). :func:`controller_step` is both, the loaders rendering the command of this very
+tick. The simulator runs them as a rig's controller and loaders run: each tick the loaders
+render the guidance of the tick before (one tick, 1 ms, of latency), while the controller
+computes the next from the same sampled state.
 
 Sign convention: e = v_cmd − v [m/s]. The accelerator PID acts on e when e > 0; the brake PID
 acts on the speed excess −e when e < −0.25 m/s, so that more excess means more brake; between
@@ -51,9 +57,18 @@ class SharedControlParams(NamedTuple):
     brake_pedal: PedalParams
 
 
+class Guidance(NamedTuple):
+    """The controller's command: what the control loaders render until the next one."""
+
+    v_cmd_mps: jnp.ndarray
+    accel_ideal: jnp.ndarray  # S_acc^ideal ∈ [0, 1]
+    brake_ideal: jnp.ndarray  # S_brake^ideal ∈ [0, 1]
+
+
 class ControllerState(NamedTuple):
     accel_pid: PIDState
     brake_pid: PIDState
+    guidance: Guidance  # the last command
 
 
 class ControllerOutput(NamedTuple):
@@ -72,7 +87,9 @@ class ControllerOutput(NamedTuple):
 
 
 def controller_init(shape=()) -> ControllerState:
-    return ControllerState(pid_init(shape), pid_init(shape))
+    """PIDs at rest and a first command of nothing (v_cmd 0, both pedals released)."""
+    z = jnp.zeros(shape, dtype=jnp.float32)
+    return ControllerState(pid_init(shape), pid_init(shape), Guidance(z, z, z))
 
 
 def ideal_positions(p: SharedControlParams, state: ControllerState, v_cmd, speed, dt):
@@ -90,13 +107,75 @@ def ideal_positions(p: SharedControlParams, state: ControllerState, v_cmd, speed
     brake_out, brake_pid = pid_step(p.brake_pid, state.brake_pid, jnp.where(brake, -e, 0.0), dt)
     accel_ideal = jnp.where(accelerate, accel_out, 0.0)
     brake_ideal = jnp.where(brake, brake_out, 0.0)
-    return accel_ideal, brake_ideal, ControllerState(accel_pid, brake_pid)
+    return accel_ideal, brake_ideal, ControllerState(accel_pid, brake_pid, state.guidance)
 
 
 def haptic_stiffness(p: SharedControlParams, angle, ideal_angle):
     """K + K_h·(θ − θ_ideal), K_h by the side of the ideal angle [N/rad]."""
     k_h = jnp.where(angle > ideal_angle, p.haptic_release_npr2, p.haptic_press_npr2)
     return p.accel_pedal.stiffness_npr + k_h * (angle - ideal_angle)
+
+
+def guide(
+    p: SharedControlParams,
+    state: ControllerState,
+    gap_m,
+    speed_mps,
+    lead_speed_mps,
+    dt,
+    variant: str = "seed",
+) -> ControllerState:
+    """The controller's half of a tick: FollowerStopper v_cmd (eq. 1–2), the switching logic
+    and the PIDs; returns the new state, its ``guidance`` the new command."""
+    v_cmd = follower_stopper(
+        gap_m, speed_mps, lead_speed_mps, p.speed_limit_mps, variant, p.dx0_m, p.decel_mps2
+    )
+    accel_ideal, brake_ideal, state = ideal_positions(p, state, v_cmd, speed_mps, dt)
+    return state._replace(guidance=Guidance(v_cmd, accel_ideal, brake_ideal))
+
+
+def render(
+    p: SharedControlParams,
+    guidance: Guidance,
+    accel_angle_rad,
+    accel_rate_rps,
+    brake_angle_rad,
+    brake_rate_rps,
+    condition,
+) -> ControllerOutput:
+    """The control loaders' half: each pedal's reaction at its current angle and rate under
+    a command, in the given condition (0 manual, 1 haptic, 2 automated)."""
+    acc, brk = p.accel_pedal, p.brake_pedal
+    acc_id = guidance.accel_ideal * acc.max_angle_rad
+    brk_id = guidance.brake_ideal * brk.max_angle_rad
+    haptic, automated = condition == HAPTIC, condition == AUTOMATED
+    k_h = jnp.where(accel_angle_rad > acc_id, p.haptic_release_npr2, p.haptic_press_npr2)
+    stiffness = jnp.where(haptic, haptic_stiffness(p, accel_angle_rad, acc_id), acc.stiffness_npr)
+    # d/dθ of (K + K_h(θ − θ_id))·θ is K + K_h(2θ − θ_id)
+    tangent = jnp.where(
+        haptic, acc.stiffness_npr + k_h * (2 * accel_angle_rad - acc_id), acc.stiffness_npr
+    )
+    acc_el = elastic_force(acc, accel_angle_rad, stiffness)
+    brk_el = elastic_force(brk, brake_angle_rad)
+    k_a = jnp.where(automated, p.automation_stiffness_npr, 0.0)
+    b_a = jnp.where(automated, p.automation_damping_nspr, 0.0)
+    acc_el = acc_el + k_a * (accel_angle_rad - acc_id)
+    brk_el = brk_el + k_a * (brake_angle_rad - brk_id)
+    acc_c, brk_c = acc.damping_nspr + b_a, brk.damping_nspr + b_a
+    return ControllerOutput(
+        v_cmd_mps=guidance.v_cmd_mps,
+        accel_ideal=guidance.accel_ideal,
+        brake_ideal=guidance.brake_ideal,
+        accel_elastic_n=acc_el,
+        brake_elastic_n=brk_el,
+        accel_tangent_npr=tangent + k_a,
+        brake_tangent_npr=brk.stiffness_npr + k_a,
+        accel_damping_nspr=acc_c,
+        brake_damping_nspr=brk_c,
+        accel_force_n=acc_el + acc_c * accel_rate_rps,
+        brake_force_n=brk_el + brk_c * brake_rate_rps,
+        accel_stiffness_npr=stiffness,
+    )
 
 
 def controller_step(
@@ -113,43 +192,15 @@ def controller_step(
     condition,
     variant: str = "seed",
 ):
-    """One controller update. ``condition`` is 0 manual, 1 haptic, 2 automated (an array, so
-    runs of all three conditions share one compiled program); ``variant`` the FollowerStopper's.
+    """One controller update: :func:`guide`, then :func:`render` of its new command at these
+    pedal angles. ``condition`` is 0 manual, 1 haptic, 2 automated (an array, so runs of all
+    three conditions share one compiled program); ``variant`` the FollowerStopper's.
     Returns (ControllerOutput, new state)."""
-    v_cmd = follower_stopper(
-        gap_m, speed_mps, lead_speed_mps, p.speed_limit_mps, variant, p.dx0_m, p.decel_mps2
-    )
-    accel_ideal, brake_ideal, state = ideal_positions(p, state, v_cmd, speed_mps, dt)
-    acc, brk = p.accel_pedal, p.brake_pedal
-    acc_id, brk_id = accel_ideal * acc.max_angle_rad, brake_ideal * brk.max_angle_rad
-    haptic, automated = condition == HAPTIC, condition == AUTOMATED
-    k_h = jnp.where(accel_angle_rad > acc_id, p.haptic_release_npr2, p.haptic_press_npr2)
-    stiffness = jnp.where(haptic, haptic_stiffness(p, accel_angle_rad, acc_id), acc.stiffness_npr)
-    # d/dθ of (K + K_h(θ − θ_id))·θ is K + K_h(2θ − θ_id)
-    tangent = jnp.where(
-        haptic, acc.stiffness_npr + k_h * (2 * accel_angle_rad - acc_id), acc.stiffness_npr
-    )
-    acc_el = elastic_force(acc, accel_angle_rad, stiffness)
-    brk_el = elastic_force(brk, brake_angle_rad)
-    k_a = jnp.where(automated, p.automation_stiffness_npr, 0.0)
-    b_a = jnp.where(automated, p.automation_damping_nspr, 0.0)
-    acc_el = acc_el + k_a * (accel_angle_rad - acc_id)
-    brk_el = brk_el + k_a * (brake_angle_rad - brk_id)
-    acc_c, brk_c = acc.damping_nspr + b_a, brk.damping_nspr + b_a
-    out = ControllerOutput(
-        v_cmd_mps=v_cmd,
-        accel_ideal=accel_ideal,
-        brake_ideal=brake_ideal,
-        accel_elastic_n=acc_el,
-        brake_elastic_n=brk_el,
-        accel_tangent_npr=tangent + k_a,
-        brake_tangent_npr=brk.stiffness_npr + k_a,
-        accel_damping_nspr=acc_c,
-        brake_damping_nspr=brk_c,
-        accel_force_n=acc_el + acc_c * accel_rate_rps,
-        brake_force_n=brk_el + brk_c * brake_rate_rps,
-        accel_stiffness_npr=stiffness,
-    )
+    state = guide(p, state, gap_m, speed_mps, lead_speed_mps, dt, variant)
+    out = render(
+        p, state.guidance, accel_angle_rad, accel_rate_rps, brake_angle_rad, brake_rate_rps,
+        condition,
+    )  # fmt: skip
     return out, state
 
 

@@ -1,7 +1,16 @@
-"""Spread batches over every CPU core: XLA runs one CPU device per thread, so the host is
-split into one device per core and a batch is sharded along its run axis.
+"""How the engine uses the host: every CPU core, and each loop compiled whole.
 
-A GPU, when present, is one device and takes the whole batch."""
+Batches are spread over every CPU core: XLA runs one CPU device per thread, so the host is split
+into one device per core and a batch is sharded along its run axis. A GPU, when present, is one
+device and takes the whole batch.
+
+Loops are compiled whole (:func:`compile_loops_whole`): by default XLA's CPU compiler runs the body
+of a ``while`` loop as a sequence of small kernels, each dispatched on its own (≈ 40 ns each). The
+ego's 1 kHz pedal loop is ≈ 35 such kernels of a few scalar operations, so dispatch, not
+arithmetic, set its cost: ≈ 1 µs a substep, 0.5–1 s a session. XLA's small-while-loop hoisting
+compiles a loop whose state is at most a threshold of bytes into one function instead; with the
+threshold above any state of a session or a batch shard, a single session runs ≈ 7–10× faster
+(docs/performance.md). It changes how the program is compiled, not what it computes."""
 
 from __future__ import annotations
 
@@ -10,6 +19,27 @@ import os
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+_WHOLE_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
+WHOLE_LOOP_BYTES = 1_000_000_000  # above the loop state of any session or batch shard
+
+
+def compile_loops_whole() -> None:
+    """Ask XLA's CPU compiler to compile every loop up to :data:`WHOLE_LOOP_BYTES` of state as
+    one function, through ``XLA_FLAGS`` (read once, when JAX compiles its first program; a
+    threshold the user already set there is kept)."""
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    if any(_WHOLE_LOOP_OPTION in f for f in flags):
+        return
+    option = f"{_WHOLE_LOOP_OPTION}={WHOLE_LOOP_BYTES}"
+    extra = "--xla_backend_extra_options="
+    for i, f in enumerate(flags):
+        if f.startswith(extra):
+            flags[i] = f"{f},{option}" if f != extra else f + option
+            break
+    else:
+        flags.append(extra + option)
+    os.environ["XLA_FLAGS"] = " ".join(flags)
 
 
 def use_all_cpu_cores() -> None:

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from phantomjam import kinematics, vehicle
-from phantomjam.control.shared import AUTOMATED, MANUAL, controller_step
+from phantomjam.control.shared import AUTOMATED, MANUAL, guide, render
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import EgoInputs, State
 from phantomjam.pedal.dynamics import elastic_force, pedal_step
@@ -125,6 +125,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     keep = jnp.where(lag > 0.0, jnp.exp(-h / jnp.maximum(lag, 1e-9)), 0.0)
     adapt = h / ec.compliance_time_s
     forget = h / ec.compliance_memory_s
+    per_rad = (1.0 / acc_p.max_angle_rad, 1.0 / brk_p.max_angle_rad)
     per_newton = ec.compliance / jnp.maximum(acc_p.stiffness_npr, 1e-6)
 
     def foot(p, on, command):
@@ -141,31 +142,22 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         return pedal_step(p, angle, rate, push, elastic_n + k_f * angle, tangent_npr + k_f,
                           damping_nspr + b_f, h)  # fmt: skip
 
-    def control(cs, elapsed, dx, v, th_a, w_a, th_b, w_b):
+    def gap_seen(elapsed, dx):
         # The gap at the fast rate: the leader moves on at its speed (its speed held over the
         # traffic step), the ego by its own integrated motion. Holding the leader's *position*
         # instead would make the gap a 10 Hz sawtooth (0.5 m a step at 5 m/s), which the
         # FollowerStopper turns into v_cmd jumps of several m/s and the PIDs' derivative into
         # brake kicks at every traffic step.
-        gap_seen = jnp.where(failing, ec.fed_gap_m, gap0 + lead_speed * elapsed - dx)
-        return controller_step(
-            cp,
-            cs,
-            gap_seen,
-            v,
-            lead_speed,
-            th_a,
-            w_a,
-            th_b,
-            w_b,
-            h,
-            condition,
-            structure.follower_stopper_variant,
-        )
+        return jnp.where(failing, ec.fed_gap_m, gap0 + lead_speed * elapsed - dx)
 
     def sub(i, carry):
         dx, v, force, th_a, w_a, th_b, w_b, cs, phi_a, phi_b, delta = carry
-        out, cs = control(cs, i * h, dx, v, th_a, w_a, th_b, w_b)
+        # the loaders render the last command while the controller computes the next from the
+        # same sampled state (independent, so the two run side by side)
+        out = render(cp, cs.guidance, th_a, w_a, th_b, w_b, condition)
+        cs = guide(
+            cp, cs, gap_seen(i * h, dx), v, lead_speed, h, structure.follower_stopper_variant
+        )
         # the policy's intention holds δ as of the step's start; add what it learnt since
         target = jnp.clip(intended[0] + delta - state.compliance_rad, 0.0, acc_p.max_angle_rad)
         phi_a = target + (phi_a - target) * keep
@@ -186,9 +178,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
                           out.accel_tangent_npr, out.accel_damping_nspr)  # fmt: skip
         th_b, w_b = press(brk_p, on_b, phi_b, th_b, w_b, out.brake_elastic_n,
                           out.brake_tangent_npr, out.brake_damping_nspr)  # fmt: skip
-        ddx, v, force = _car_substep(
-            vp, force, th_a / acc_p.max_angle_rad, th_b / brk_p.max_angle_rad, v, h
-        )
+        ddx, v, force = _car_substep(vp, force, th_a * per_rad[0], th_b * per_rad[1], v, h)
         return dx + ddx, v, force, th_a, w_a, th_b, w_b, cs, phi_a, phi_b, delta
 
     v0 = state.speed_mps[0]
@@ -209,9 +199,9 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     dx, v, force, th_a, w_a, th_b, w_b, cs, phi_a, phi_b, delta = jax.lax.fori_loop(
         0, structure.ego_substeps, sub, carry
     )
-    # The recorded controller signals: the controller's view at the end of the step (one more
-    # evaluation, its state update discarded), so the fast loop carries no outputs.
-    out, _ = control(cs, params.dt_s, dx, v, th_a, w_a, th_b, w_b)
+    # The recorded controller signals: the last command, rendered at the step's final angles
+    # (so the fast loop carries no outputs).
+    out = render(cp, cs.guidance, th_a, w_a, th_b, w_b, condition)
     signals = EgoSignals(
         v0, gap0, th_a / acc_p.max_angle_rad, th_b / brk_p.max_angle_rad, force,
         out.v_cmd_mps, out.accel_ideal, out.brake_ideal, out.accel_force_n, out.brake_force_n,

@@ -66,7 +66,7 @@ def pedal_step(
     Returns (angle, rate) inside the end stops (inelastic: θ̇ = 0 when pushing into one)."""
     m = p.effective_mass_kg * p.lever_arm_m
     net = foot_force_n - elastic_force_n
-    acc = (net - damping_nspr * rate) / m
+    acc = (net - damping_nspr * rate) * (1.0 / m)
     acc_new = (
         net
         - stiffness_npr * (h * rate + 0.25 * h * h * acc)

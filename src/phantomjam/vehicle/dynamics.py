@@ -64,7 +64,7 @@ def acceleration(p: VehicleParams, drive_force_n, brake_pedal, v):
     only a forward net force moves the car (no reverse)."""
     brake_n = brake_pedal * p.mass_kg * p.max_brake_decel_mps2
     net = drive_force_n - resistance(p, v) - brake_n
-    a = net / p.mass_kg
+    a = net * (1.0 / p.mass_kg)
     return jnp.where((v <= 0.0) & (a < 0.0), 0.0, a)
 
 
