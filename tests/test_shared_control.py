@@ -11,7 +11,9 @@ from phantomjam.control.shared import (
     controller_init,
     controller_step,
     default_params,
+    guide,
     haptic_stiffness,
+    render,
 )
 
 P = default_params()  # U = 7 m/s
@@ -93,3 +95,25 @@ def test_controller_step_is_jittable_and_batched():
     # gap 3 m < Δx₁ = 4.5 m: v_cmd = 0 → brake; gap 100 m: v_cmd = U
     assert list(map(float, out.v_cmd_mps)) == [0.0, 7.0, 7.0]
     assert float(out.brake_ideal[0]) > 0 and float(out.accel_ideal[1]) == 1.0
+
+
+def test_the_loaders_render_a_command_until_the_next():
+    """guide() computes a command and changes no force; render() of it at the pedal angles is
+    what controller_step returns in the same tick (the engine renders it during the next)."""
+    first = controller_init()
+    assert float(first.guidance.accel_ideal) == 0.0  # nothing commanded yet: both released
+    state = guide(P, first, FAR, 6.8, 6.8, 0.001)
+    # first tick, e = 0.2: D = 0.2/(τ_f + dt) = 0.2/0.011 = 18.18, so Kp·e + Kd·D =
+    # 0.2 + 0.05·18.18 = 1.11 → the accelerator PID saturates: S_ideal = 1, θ_id = 0.3 rad
+    assert float(state.guidance.accel_ideal) == 1.0
+    out = render(P, state.guidance, 0.15, 0.0, 0.0, 0.0, AUTOMATED)
+    same, same_state = controller_step(P, first, FAR, 6.8, 6.8, 0.15, 0.0, 0.0, 0.0, 0.001,
+                                       AUTOMATED)  # fmt: skip
+    for a, b in zip(out, same, strict=True):
+        assert float(a) == float(b)
+    assert same_state.guidance == state.guidance
+    # automated at θ = 0.15: F0 + Kθ + K_a(θ − θ_id) = 10 + 15 + 5000·(0.15 − 0.3) = −725 N
+    assert float(out.accel_force_n) == pytest.approx(-725.0, abs=1e-3)
+    # the initial command (θ_id = 0) pulls it back up: 25 + 5000·0.15 = 775 N
+    rest = render(P, first.guidance, 0.15, 0.0, 0.0, 0.0, AUTOMATED)
+    assert float(rest.accel_force_n) == pytest.approx(775.0, abs=1e-3)
