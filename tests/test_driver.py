@@ -17,6 +17,7 @@ from phantomjam.config import load_scenario
 from phantomjam.driver.human import ACCELERATOR, BRAKE, foot_step, perceived
 from phantomjam.engine.params import params_of
 from phantomjam.study import load_study_config
+from phantomjam.study.metrics import SessionData, session_metrics
 from phantomjam.study.protocol import plan
 
 
@@ -124,3 +125,30 @@ def test_a_compliant_relaxed_driver_follows_the_guidance():
         e = r.ego
         err[s.condition].append(np.abs(e["accel_pedal"] - e["accel_pedal_ideal"])[keep].mean())
     assert np.mean(err["haptic"]) < 0.75 * np.mean(err["manual"])
+
+
+def test_a_follower_within_a_fifth_of_a_second_keeps_the_automation_result():
+    """How close following the guidance can come (docs/validation.md): pedals that reach their
+    ideal angles with a first-order lag of 0.2 s (the automated pedals made overdamped,
+    b_a = τ·(K + K_a) = 0.2·5100 N·s/rad) dissolve the jam like the automation and keep the
+    speed SD of all cars within 15 % of it. Measured here (4 participants): 0.82 against
+    0.77 m/s, lifetime 22.0 against 21.8 s; over 8: 0.77 against 0.71 (0.4 s of lag: 0.95 m/s,
+    lifetime 154 s)."""
+    sessions = [s for s in plan(load_study_config(participants=4)) if s.condition == "automated"]
+    lag = {"ego.controller.automation_damping_nspr": 0.2 * 5100.0}
+    runs = simulate_batch([s.scenario for s in sessions]
+                          + [with_updates(s.scenario, **lag) for s in sessions])  # fmt: skip
+    cfg = load_study_config()
+    m = [session_metrics(SessionData.from_recording(r), 75.0, 480.0, cfg.metrics) for r in runs]
+    auto, follower = m[: len(sessions)], m[len(sessions) :]
+
+    def mean(ms, k):
+        return float(np.mean([x[k] for x in ms]))
+
+    assert mean(follower, "mean_speed_sd_mps") < 1.15 * mean(auto, "mean_speed_sd_mps")
+    assert mean(follower, "jam_lifetime_s") < mean(auto, "jam_lifetime_s") + 10.0
+    # and it does follow: the accelerator is within 0.15 of its ideal on average
+    err = [np.abs(r.ego["accel_pedal"] - r.ego["accel_pedal_ideal"])[(r.time_s >= 75)
+                                                                      & (r.time_s < 480)].mean()
+           for r in runs[len(sessions) :]]  # fmt: skip
+    assert float(np.mean(err)) < 0.15
