@@ -9,9 +9,9 @@
 from phantomjam.engine.devices import compile_loops_whole, use_all_cpu_cores
 
 # One XLA CPU device per core, so that batches use the whole machine, and every loop compiled
-# as one function (harmless on a GPU; no-ops if the embedding program has already started JAX).
-use_all_cpu_cores()
-compile_loops_whole()
+# as one function (harmless on a GPU; if the embedding program has already started JAX, the
+# devices stay as they are and a warning says that the loops cannot be compiled whole).
+compile_loops_whole(jax_started=use_all_cpu_cores())
 
 from phantomjam.config import ConfigError, Scenario, load_scenario, with_updates  # noqa: E402
 from phantomjam.recording import Recording, RecordingError, Summary  # noqa: E402

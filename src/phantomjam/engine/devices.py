@@ -15,6 +15,7 @@ threshold above any state of a session or a batch shard, a single session runs �
 from __future__ import annotations
 
 import os
+import warnings
 
 import jax
 import numpy as np
@@ -24,12 +25,23 @@ _WHOLE_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 WHOLE_LOOP_BYTES = 1_000_000_000  # above the loop state of any session or batch shard
 
 
-def compile_loops_whole() -> None:
+def compile_loops_whole(jax_started: bool = False) -> None:
     """Ask XLA's CPU compiler to compile every loop up to :data:`WHOLE_LOOP_BYTES` of state as
-    one function, through ``XLA_FLAGS`` (read once, when JAX compiles its first program; a
-    threshold the user already set there is kept)."""
+    one function, through ``XLA_FLAGS`` (read once, when JAX starts its backends; a threshold
+    the user already set there is kept). ``jax_started``: JAX's backends are already running,
+    so the option can no longer take effect — warn, since the pedal loop then runs ≈ 10×
+    slower (same results)."""
     flags = os.environ.get("XLA_FLAGS", "").split()
     if any(_WHOLE_LOOP_OPTION in f for f in flags):
+        return
+    if jax_started:
+        warnings.warn(
+            "phantomjam was imported after JAX had started, so XLA compiles its loops as many "
+            "small kernels (the 1 kHz pedal loop ≈ 10× slower, same results). Import phantomjam "
+            "first, or start Python with XLA_FLAGS=--xla_backend_extra_options="
+            f"{_WHOLE_LOOP_OPTION}={WHOLE_LOOP_BYTES}",
+            stacklevel=3,
+        )
         return
     option = f"{_WHOLE_LOOP_OPTION}={WHOLE_LOOP_BYTES}"
     extra = "--xla_backend_extra_options="
@@ -42,12 +54,14 @@ def compile_loops_whole() -> None:
     os.environ["XLA_FLAGS"] = " ".join(flags)
 
 
-def use_all_cpu_cores() -> None:
-    """Ask for one CPU device per core; a no-op once JAX's backends have started."""
+def use_all_cpu_cores() -> bool:
+    """Ask for one CPU device per core; a no-op once JAX's backends have started. Returns
+    whether they had (then nothing changed)."""
     try:
         jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
     except RuntimeError:  # backends already initialised: keep what they have
-        pass
+        return True
+    return False
 
 
 def shard_batch(tree, batch: int):
