@@ -97,8 +97,12 @@ def test_batched_run_equals_runs_one_by_one(scs):
         # positions are wrapped: a car at the origin may read 0 in one run and L − ε in the other
         wrapped = np.mod(rb.traffic["position_m"] - r1.traffic["position_m"] + length / 2, length)
         np.testing.assert_allclose(wrapped - length / 2, 0.0, atol=1e-3)
-        for k in ("odometer_m", "speed_mps", "accel_mps2", "gap_m"):
+        for k in ("odometer_m", "speed_mps", "gap_m"):
             np.testing.assert_allclose(rb.traffic[k], r1.traffic[k], rtol=1e-4, atol=1e-3)
+        # the acceleration is a speed difference over one step: the speeds' 1 mm/s is 1 cm/s²
+        dt = sc.time.dt_s
+        np.testing.assert_allclose(rb.traffic["accel_mps2"], r1.traffic["accel_mps2"],
+                                   rtol=1e-4, atol=1e-3 / dt)  # fmt: skip
         for k in r1.ego:  # forces in N: compare against the signal's own scale
             scale = np.nanmax(np.abs(r1.ego[k]), initial=1.0)
             np.testing.assert_allclose(rb.ego[k], r1.ego[k], rtol=0, atol=1e-3 * scale)
