@@ -6,9 +6,10 @@ Two forms, chosen by ``structure.active_pedals``:
 * direct (``ego.condition = "direct"``): the inputs are the pedal positions; powertrain and car
   only;
 * active pedals (``manual``, ``haptic``, ``automated``): the inputs are the driver's *intended*
-  pedal positions. Each substep runs the shared controller (phantomjam.control.shared), the foot
-  on each pedal, both pedals' physics (phantomjam.pedal) and the car; the pedal angles are what
-  reach the car.
+  pedal positions. Each substep runs the shared controller (phantomjam.control.shared: the
+  loaders render the guidance of the tick before while the controller computes the next, as a
+  rig's loaders and controller do), the foot on each pedal, both pedals' physics
+  (phantomjam.pedal) and the car; the pedal angles are what reach the car.
 
 The foot at the pedal rate (the virtual participant's second layer, MODEL.md §6). When the driver
 intends to press a pedal, the foot pushes with the force the normal pedal needs at the command
