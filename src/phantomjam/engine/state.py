@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -51,13 +52,25 @@ class EgoInputs(NamedTuple):
     takeover: jnp.ndarray
 
 
+# Host-side helpers compiled once. Called eagerly, their JAX operations cost ≈ 50 µs each, and
+# preparing a batch of 1024 sessions spent ≈ 1 s on them (docs/performance.md).
+_gaps = jax.jit(kinematics.gaps)
+_resistance = jax.jit(resistance)
+_key_data = jax.jit(lambda seed: jax.random.key_data(jax.random.key(seed)))
+
+
+@functools.cache
+def _controller_at_rest() -> ControllerState:
+    return jax.tree.map(np.asarray, controller_init())
+
+
 def initial_state(scenario: Scenario, structure: Structure) -> State:
     n = structure.vehicles
     f32 = np.float32
     pos = initial_positions(scenario).astype(f32)
     speed = np.full(n, scenario.initial.speed_mps, dtype=f32)
     length = f32(scenario.ring.length_m)
-    gap0 = np.asarray(kinematics.gaps(pos, np.full(n, scenario.ring.vehicle_length_m, f32), length))
+    gap0 = np.asarray(_gaps(pos, np.full(n, scenario.ring.vehicle_length_m, f32), length))
     obs = np.array([gap0[0], speed[0], speed[-1], 0.0], dtype=f32)
     standing = bool((speed < scenario.metrics.standstill_mps).any())
     return State(
@@ -68,12 +81,12 @@ def initial_state(scenario: Scenario, structure: Structure) -> State:
         gap_m=gap0,
         accel_mps2=np.zeros(n, dtype=f32),
         noise_mps2=np.zeros(n, dtype=f32),
-        key=np.asarray(jax.random.key_data(jax.random.key(scenario.seed))),
+        key=np.asarray(_key_data(np.int32(scenario.seed))),
         # Steady cruise at the initial speed: the powertrain balances the resistances.
-        drive_force_n=f32(resistance(vehicle_params(scenario), speed[0])),
+        drive_force_n=f32(_resistance(vehicle_params(scenario), speed[0])),
         pedal_angle_rad=np.zeros(2, dtype=f32),
         pedal_rate_rps=np.zeros(2, dtype=f32),
-        controller=jax.tree.map(np.asarray, controller_init()),
+        controller=_controller_at_rest(),
         taken_over=np.bool_(False),
         control_regained_s=f32(np.inf),
         session_end_s=f32(scenario.time.duration_s),
