@@ -45,9 +45,13 @@ def main() -> None:
         help="ego.condition: direct (pedal positions straight to the car) or "
         "manual / haptic / automated (1 kHz pedal and controller loop)",
     )
+    ap.add_argument(
+        "--set", nargs="*", default=[], metavar="KEY=VALUE",
+        help="more scenario overrides, e.g. time.ego_substeps=50 (a 500 Hz pedal loop)",
+    )  # fmt: skip
     args = ap.parse_args()
 
-    sc = load_scenario(overrides=[f"ego.condition='{args.condition}'"])
+    sc = load_scenario(overrides=[f"ego.condition='{args.condition}'", *args.set])
     n, steps = sc.ring.vehicles, sc.time.steps
     print(f"phantomjam {phantomjam.__version__}, jax {jax.__version__}, devices {jax.devices()}")
     print(
