@@ -47,8 +47,10 @@ def measure(sessions, updates, metric_params, cut_s=75.0, end_s=480.0) -> dict[s
         gap = np.abs(r.ego["accel_pedal"] - r.ego["accel_pedal_ideal"])
         m["tracking"] = float(gap[keep].mean())
         by_condition.setdefault(s.condition, []).append(m)
-    return {c: {k: float(np.mean([m[k] for m in ms])) for k in COLUMNS} for c, ms in
-            by_condition.items()}  # fmt: skip
+    return {
+        condition: {k: float(np.mean([m[k] for m in ms])) for k in COLUMNS}
+        for condition, ms in by_condition.items()
+    }
 
 
 def row(label: str, means: dict) -> str:
