@@ -201,6 +201,10 @@ def atomic_write_text(path: Path, text: str) -> None:
     _atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    _atomic(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
 def _atomic_parquet(df: pd.DataFrame, path: Path) -> None:
     # Dictionary encoding does not pay on float signals (files were larger and 6× slower to
     # write); zstd gives the smallest files at about the speed of snappy.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -10,7 +11,7 @@ matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from phantomjam.recording import Recording  # noqa: E402
+from phantomjam.recording import Recording, atomic_write_bytes  # noqa: E402
 
 
 def space_time(rec: Recording, ax=None, title: str | None = None):
@@ -79,12 +80,17 @@ def plot_recording(rec: Recording, out_dir: str | Path) -> list[Path]:
     return paths
 
 
-def save_figure(fig, path: Path) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp.png")
+def figure_png(fig, dpi: int = 130) -> bytes:
+    """The figure rendered as PNG; the figure is closed."""
+    buf = io.BytesIO()
     try:
-        fig.savefig(tmp, dpi=130)
-        tmp.replace(path)
+        fig.savefig(buf, format="png", dpi=dpi)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
+    return buf.getvalue()
+
+
+def save_figure(fig, path: Path, dpi: int = 130) -> Path:
+    """Render the figure into ``path`` (written to a temporary name and renamed)."""
+    atomic_write_bytes(path, figure_png(fig, dpi))
     return path

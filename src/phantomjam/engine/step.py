@@ -84,7 +84,7 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         jnp.isinf(state.first_collision_s) & hit.any(), t_new, state.first_collision_s
     )
     standing = (v_new < params.standstill_mps).any() & running
-    new = State(
+    new = state._replace(
         step=state.step + 1,
         position_m=pos,
         laps=laps,
@@ -92,7 +92,6 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         gap_m=gap_new,
         accel_mps2=a_eff,
         noise_mps2=noise,
-        key=state.key,
         drive_force_n=ego.signals.drive_force_n,
         pedal_angle_rad=ego.pedal_angle_rad,
         pedal_rate_rps=ego.pedal_rate_rps,
@@ -102,10 +101,6 @@ def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, 
         compliance_rad=ego.compliance_rad,
         control_regained_s=regained,
         session_end_s=session_end,
-        memory=state.memory,
-        driver_error=state.driver_error,
-        foot=state.foot,
-        foot_transit_s=state.foot_transit_s,
         collided=state.collided | hit,
         first_collision_s=first_collision,
         last_standstill_s=jnp.where(standing, t_new, state.last_standstill_s),

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import math
 from pathlib import Path
 
@@ -16,9 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from phantomjam.analysis.plots import save_figure, space_time  # noqa: E402
+from phantomjam.analysis.plots import figure_png, space_time  # noqa: E402
 from phantomjam.config import FAILURE_CONDITIONS  # noqa: E402
-from phantomjam.recording import Recording, atomic_write_text  # noqa: E402
+from phantomjam.recording import Recording, atomic_write_bytes, atomic_write_text  # noqa: E402
 from phantomjam.study.findings import LABELS  # noqa: E402
 from phantomjam.study.metrics import BINARY_METRICS, METRICS  # noqa: E402
 
@@ -302,10 +301,9 @@ def write_report(result, data) -> Path:
                         "Fig. 15).", acceptance_plot(result.acceptance)))  # fmt: skip
     images = []
     for name, caption, fig in figures:
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        save_figure(fig, figs_dir / name)
-        images.append((name, caption, base64.b64encode(buf.getvalue()).decode("ascii")))
+        png = figure_png(fig, dpi=110)  # rendered once: the file and the report's copy
+        atomic_write_bytes(figs_dir / name, png)
+        images.append((name, caption, base64.b64encode(png).decode("ascii")))
     atomic_write_text(result.report, _html(result, images))
     return result.report
 
