@@ -55,3 +55,14 @@ def test_negative_integral_gain_is_taken_literally():
     out, _ = run(PIDGains(0.7, -0.04, 0.1, 0.01), [1.0] * 5000, 0.001)
     assert out[0] == 1.0  # the kick saturates: 0.7 + 0.1·1/0.011 > 1
     assert out[-1] == pytest.approx(0.5, abs=1e-3)
+
+
+def test_the_negative_integral_carries_over_to_the_next_braking():
+    # The inactive PID is fed 0 (the seed's switch), which holds its integral: 5 s of 1 m/s
+    # excess, 1 s released, then the same excess again starts from u = 0.7 − 0.04·5 = 0.5, not
+    # from 0.7 — the brake fades from one braking to the next (docs/model.md). Kd = 0 here.
+    out, state = run(PIDGains(0.7, -0.04, 0.0, 0.01), [1.0] * 500 + [0.0] * 100 + [1.0], 0.01)
+    assert out[499] == pytest.approx(0.5, abs=1e-4)
+    assert out[599] == 0.0  # fed 0: the integral term alone, −0.2, clamps to 0
+    assert out[600] == pytest.approx(0.7 - 0.04 * 5.01, abs=1e-4)
+    assert float(state.integral) == pytest.approx(5.01, abs=1e-4)
