@@ -60,6 +60,14 @@ def test_bad_study_config_names_the_field(override, message):
         plan(cfg)
 
 
+def test_every_bad_scenario_field_is_named_under_scenario():
+    # two errors in the [scenario] table: each is named with its full dotted key
+    with pytest.raises(ConfigError) as e:
+        load_study_config(overrides=["scenario.ring.vehicles=0", "scenario.ring.length_m=-1"])
+    assert "scenario.ring.vehicles" in str(e.value) and "scenario.ring.length_m" in str(e.value)
+    assert "; ring." not in str(e.value)
+
+
 def test_seed_findings_ship_with_their_sources():
     f = seed_findings()
     assert len(f["comparisons"]) == 25 and all(c["source"] for c in f["comparisons"])
@@ -96,6 +104,10 @@ def test_small_study_writes_every_table(small_study):
     assert json.loads((d / "study.json").read_text())["config"]["participants"] == 2
     manual = pd.read_parquet(d / "runs" / "sub-01_cond-manual" / "ego.parquet")
     assert manual.time_s.iloc[-1] == pytest.approx(39.9)  # ended at its own length in the batch
+
+
+def test_a_study_folders_study_json_loads_as_its_config(small_study):
+    assert load_study_config(small_study.directory / "study.json") == small_study.config
 
 
 def test_report_rebuilds_the_same_tables(small_study):

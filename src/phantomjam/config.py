@@ -467,11 +467,11 @@ def _allowed(model: type[BaseModel] | None, info: Any, name: str) -> str:
     return ""
 
 
-def _format_error(err: ValidationError, root: type[BaseModel]) -> str:
+def _format_error(err: ValidationError, root: type[BaseModel], prefix: str = "") -> str:
     lines = []
     for e in err.errors():
         loc = tuple(str(p) for p in e["loc"])
-        name = ".".join(loc)
+        name = prefix + ".".join(loc)
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
@@ -516,21 +516,28 @@ def _deepcopy(d: dict[str, Any]) -> dict[str, Any]:
 
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML config file; a missing or malformed file raises ConfigError naming it."""
+    return read_config_file(path, "TOML", tomllib.loads, tomllib.TOMLDecodeError)
+
+
+def read_config_file(path: str | Path, kind: str, parse, parse_error) -> dict[str, Any]:
+    """Read a config file with ``parse``; a missing or malformed file raises ConfigError
+    naming it (``kind``: the format's name in the message)."""
     p = Path(path)
     try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
+        return parse(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"config file {p} does not exist") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"config file {p} is not valid TOML: {e}") from None
+    except (parse_error, UnicodeDecodeError) as e:
+        raise ConfigError(f"config file {p} is not valid {kind}: {e}") from None
 
 
-def build(model: type[BaseModel], data: dict[str, Any]) -> Any:
-    """Validate ``data`` as ``model``; errors become ConfigError naming each field."""
+def build(model: type[BaseModel], data: dict[str, Any], prefix: str = "") -> Any:
+    """Validate ``data`` as ``model``; errors become ConfigError naming each field (after
+    ``prefix``, for a model validated as part of a larger file)."""
     try:
         return model.model_validate(data)
     except ValidationError as e:
-        raise ConfigError(_format_error(e, model)) from None
+        raise ConfigError(_format_error(e, model, prefix)) from None
 
 
 def load_scenario(

@@ -6,20 +6,7 @@
 """
 
 from phantomjam.study.config import StudyConfig, load_study_config
+from phantomjam.study.runner import analyse, run_study
 from phantomjam.study.stats import mcnemar, paired_t
 
 __all__ = ["StudyConfig", "analyse", "load_study_config", "mcnemar", "paired_t", "run_study"]
-
-
-def run_study(*args, **kwargs):
-    """See :func:`phantomjam.study.runner.run_study`."""
-    from phantomjam.study.runner import run_study as run
-
-    return run(*args, **kwargs)
-
-
-def analyse(*args, **kwargs):
-    """See :func:`phantomjam.study.runner.analyse`."""
-    from phantomjam.study.runner import analyse as run
-
-    return run(*args, **kwargs)

@@ -17,13 +17,16 @@ from typing import Any, Literal
 from pydantic import Field, model_validator
 
 from phantomjam.config import (
-    ConfigError,
+    Metrics,
     Scenario,
     _Section,
     apply_overrides,
     build,
+    read_config_file,
     read_toml,
 )
+
+STUDY_FORMAT = "phantomjam.study/1"  # the manifest a study folder's study.json holds
 
 Condition = Literal["manual", "haptic", "automated"]
 
@@ -188,13 +191,10 @@ class Transient(_Section):
     )
 
 
-class MetricParams(_Section):
+class MetricParams(Metrics):
     """Explicit parameters of the metrics (seed App. C; MATLAB's smoothdata heuristic cannot be
-    reproduced, so its window is a parameter)."""
+    reproduced, so its window is a parameter): the scenario's tracked thresholds and more."""
 
-    standstill_mps: float = Field(
-        0.1, ge=0, le=5, description="A vehicle below this speed stands still [m/s]."
-    )
     brake_smoothing_s: float = Field(
         1.0, ge=0, le=60, description="Moving-mean window of the brake signal [s] (0: none)."
     )
@@ -269,8 +269,7 @@ class StudyConfig(_Section):
         """A ``population`` table changes the default population entry by entry."""
         if isinstance(data, dict) and isinstance(data.get("population"), dict):
             merged: dict[str, Any] = {k: v.model_dump() for k, v in DEFAULT_POPULATION.items()}
-            for key, dist in data["population"].items():
-                merged[key] = dist
+            merged.update(data["population"])
             data = {**data, "population": merged}
         return data
 
@@ -287,12 +286,7 @@ class StudyConfig(_Section):
 
     def base_scenario(self) -> Scenario:
         """The ``[scenario]`` table as a validated Scenario (errors say ``scenario.…``)."""
-        try:
-            return build(Scenario, self.scenario)
-        except ConfigError as e:
-            raise ConfigError(
-                str(e).replace("invalid config: ", "invalid config: scenario.")
-            ) from None
+        return build(Scenario, self.scenario, prefix="scenario.")
 
 
 def load_study_config(
@@ -304,12 +298,9 @@ def load_study_config(
     if config is not None:
         p = Path(config)
         if p.suffix == ".json":
-            try:
-                data = json.loads(p.read_text(encoding="utf-8"))
-            except FileNotFoundError:
-                raise ConfigError(f"config file {p} does not exist") from None
-            except (json.JSONDecodeError, UnicodeDecodeError) as e:
-                raise ConfigError(f"config file {p} is not valid JSON: {e}") from None
+            data = read_config_file(p, "JSON", json.loads, json.JSONDecodeError)
+            if isinstance(data, dict) and data.get("format") == STUDY_FORMAT:
+                data = data.get("config", {})  # a study folder's manifest: its config
         else:
             data = read_toml(p)
     data = apply_overrides(data, overrides or [])

@@ -51,7 +51,6 @@ METRICS = (
     "collision",
 )
 BINARY_METRICS = ("jam_solved", "collision")
-FAILURE_METRICS = ("min_gap_after_failure_m", "collision")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,7 +181,7 @@ def braking_instances(
     t, b = np.asarray(time_s, float), np.asarray(brake_pedal, float)
     if t.size < 3:
         return 0
-    dt = float(np.median(np.diff(t)))
+    dt = _step(t)
     s = smooth(b, round(smoothing_s / dt) if dt > 0 else 1)
     # find_peaks skips the ends; pad with zeros so a press at an edge still counts
     peaks, _ = find_peaks(np.concatenate([[0.0], s, [0.0]]), height=max(min_peak, 1e-12))

@@ -271,14 +271,15 @@ def _html_table(head, rows) -> str:
 # ----------------------------------------------------------------------------- the report
 
 
-def write_report(result, data) -> Path:
-    """All figures into DIR/figures and DIR/report.html (self-contained)."""
+def write_report(result, data, example) -> Path:
+    """All figures into DIR/figures and DIR/report.html (self-contained); ``data``: every
+    run's SessionData, ``example``: the example participant's recordings by condition."""
     d, cfg, table = result.directory, result.config, result.metrics
     figs_dir = d / "figures"
     figs_dir.mkdir(exist_ok=True)
     p = cfg.report.example_participant
     runs = result.sessions.set_index(["participant", "condition"])["run"]
-    example = {c: Recording.read(d / "runs" / runs[(p, c)]) for c in cfg.conditions}
+    example = {c: example[c] for c in cfg.conditions}  # in the config's order, not the drive's
     figures: list[tuple[str, str, object]] = [
         ("signals.png", f"Participant {p}: gap, speed, pedal input, follower/ego/leader speeds "
          "(seed Figs 5–8).", participant_signals(example, result.cut_s, p)),

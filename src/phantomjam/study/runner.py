@@ -35,9 +35,8 @@ from phantomjam.recording import (
     read_csv,
 )
 from phantomjam.study import acceptance, findings, metrics, protocol, stats
-from phantomjam.study.config import StudyConfig
+from phantomjam.study.config import STUDY_FORMAT, StudyConfig
 
-STUDY_FORMAT = "phantomjam.study/1"
 CHUNK_SESSIONS = 96  # sessions per engine call (≈ 2.5 MB of recording each)
 
 
@@ -119,9 +118,12 @@ def analyse(
         acc = cfg.acceptance.model_copy(update={"answers_csv": Path(answers_csv)})
         cfg = cfg.model_copy(update={"acceptance": acc})
     end_s = min(cfg.session.duration_s, cfg.session.failure_s)
-    data = {}
-    for run in sessions["run"]:
-        data[run] = metrics.SessionData.from_recording(Recording.read(d / "runs" / run))
+    data, example = {}, {}  # every run's signals; the example participant's whole recordings
+    for row in sessions.itertuples(index=False):
+        rec = Recording.read(d / "runs" / row.run)
+        data[row.run] = metrics.SessionData.from_recording(rec)
+        if row.participant == cfg.report.example_participant:
+            example[row.condition] = rec
     if cfg.transient.cut_s is not None:
         cut = cfg.transient.cut_s
         sessions = sessions.assign(transient_end_s=np.nan)
@@ -149,7 +151,7 @@ def analyse(
     _write_csv(s, d / "stats.csv")
     _write_csv(f, d / "findings.csv")
     result = StudyResult(d, cfg, sessions, cut, table, s, f, scores, d / "report.html")
-    report.write_report(result, data)
+    report.write_report(result, data, example)
     echo(report.terminal_summary(result))
     return result
 
