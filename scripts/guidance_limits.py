@@ -20,6 +20,7 @@ import argparse
 import numpy as np
 
 from phantomjam import simulate_batch, with_updates
+from phantomjam.config import parse_value
 from phantomjam.study.config import load_study_config
 from phantomjam.study.metrics import SessionData, session_metrics
 from phantomjam.study.protocol import plan
@@ -68,7 +69,7 @@ def main() -> None:
     print("| condition | " + " | ".join(COLUMNS.values()) + " |")
     print("|---" * (len(COLUMNS) + 1) + "|")
     if args.lag is None:
-        updates = {**RELAXED, **{k: float(v) for k, v in (a.split("=", 1) for a in args.set)}}
+        updates = {**RELAXED, **{k: parse_value(v) for k, v in (a.split("=", 1) for a in args.set)}}
         means = measure(sessions, updates, cfg.metrics)
         for c in ("manual", "haptic", "automated"):
             print(row(c, means[c]))

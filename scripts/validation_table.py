@@ -19,8 +19,8 @@ def cell(r) -> str:
         return str(r["count"])
     if pd.isna(r.statistic):
         return "—"
-    d = "✓" if r.direction_agrees is True or r.direction_agrees == "True" else "✗"
-    s = "✓" if r.significance_agrees is True or r.significance_agrees == "True" else "✗"
+    d = "✓" if r.direction_agrees is True else "✗"
+    s = "✓" if r.significance_agrees is True else "✗"
     return f"{r.statistic:.2f}, p {r.p:.2g} {d}{s}"
 
 

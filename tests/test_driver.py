@@ -110,45 +110,62 @@ def test_without_haptic_stiffness_haptic_is_manual():
     np.testing.assert_array_equal(a.traffic["speed_mps"], b.traffic["speed_mps"])
 
 
-def test_a_compliant_relaxed_driver_follows_the_guidance():
+def _tracking(r, cut_s=75.0, end_s=480.0) -> float:
+    """Mean |accel − ideal| (0–1 of the travel) from the cut to the failure."""
+    keep = (r.time_s >= cut_s) & (r.time_s < end_s)
+    return float(np.abs(r.ego["accel_pedal"] - r.ego["accel_pedal_ideal"])[keep].mean())
+
+
+@pytest.fixture(scope="module")
+def guidance_runs():
+    """One batch for the two guidance tests below (4 participants): manual and haptic with
+    c = 1 and a relaxed foot (200 s), and automated as is and with lagged pedals (full length).
+    Returns ({group: [(session, recording)]}, config)."""
+    cfg = load_study_config(participants=4)
+    sessions = plan(cfg)
+    relax = {"ego.human.compliance": 1.0, "ego.human.foot_stiffness_npr": 0.0,
+             "ego.human.foot_damping_nspr": 0.0, "time.duration_s": 200.0}  # fmt: skip
+    lag = {"ego.controller.automation_damping_nspr": 0.2 * 5100.0}
+    groups = {
+        "relaxed": [(s, with_updates(s.scenario, **relax)) for s in sessions
+                    if s.condition != "automated"],
+        "automated": [(s, s.scenario) for s in sessions if s.condition == "automated"],
+        "follower": [(s, with_updates(s.scenario, **lag)) for s in sessions
+                     if s.condition == "automated"],
+    }  # fmt: skip
+    runs = iter(simulate_batch([sc for g in groups.values() for _, sc in g]))
+    return {k: [(s, next(runs)) for s, _ in g] for k, g in groups.items()}, cfg
+
+
+def test_a_compliant_relaxed_driver_follows_the_guidance(guidance_runs):
     """c = 1 and a relaxed foot (K_f = b_f = 0): in haptic the accelerator tracks the ideal
     position much better than the same driver's in manual (where nothing guides). Measured for
     the default study (docs/validation.md): mean |accel − ideal| 0.40 of the travel against
     0.68 in manual and 0.11 automated."""
-    relax = {"ego.human.compliance": 1.0, "ego.human.foot_stiffness_npr": 0.0,
-             "ego.human.foot_damping_nspr": 0.0, "time.duration_s": 200.0}  # fmt: skip
-    sessions = [s for s in plan(load_study_config(participants=4)) if s.condition != "automated"]
-    runs = simulate_batch([with_updates(s.scenario, **relax) for s in sessions])
     err = {"manual": [], "haptic": []}
-    for s, r in zip(sessions, runs, strict=True):
-        keep = r.time_s >= 75
-        e = r.ego
-        err[s.condition].append(np.abs(e["accel_pedal"] - e["accel_pedal_ideal"])[keep].mean())
+    for s, r in guidance_runs[0]["relaxed"]:
+        err[s.condition].append(_tracking(r))
     assert np.mean(err["haptic"]) < 0.75 * np.mean(err["manual"])
 
 
-def test_a_follower_within_a_fifth_of_a_second_keeps_the_automation_result():
+def test_a_follower_within_a_fifth_of_a_second_keeps_the_automation_result(guidance_runs):
     """How close following the guidance can come (docs/validation.md): pedals that reach their
     ideal angles with a first-order lag of 0.2 s (the automated pedals made overdamped,
     b_a = τ·(K + K_a) = 0.2·5100 N·s/rad) dissolve the jam like the automation and keep the
     speed SD of all cars within 15 % of it. Measured here (4 participants): 0.82 against
     0.77 m/s, lifetime 22.0 against 21.8 s; over 8: 0.77 against 0.71 (0.4 s of lag: 0.95 m/s,
     lifetime 154 s)."""
-    sessions = [s for s in plan(load_study_config(participants=4)) if s.condition == "automated"]
-    lag = {"ego.controller.automation_damping_nspr": 0.2 * 5100.0}
-    runs = simulate_batch([s.scenario for s in sessions]
-                          + [with_updates(s.scenario, **lag) for s in sessions])  # fmt: skip
-    cfg = load_study_config()
-    m = [session_metrics(SessionData.from_recording(r), 75.0, 480.0, cfg.metrics) for r in runs]
-    auto, follower = m[: len(sessions)], m[len(sessions) :]
+    groups, cfg = guidance_runs
+
+    def metrics(group):
+        return [session_metrics(SessionData.from_recording(r), 75.0, 480.0, cfg.metrics)
+                for _, r in groups[group]]  # fmt: skip
 
     def mean(ms, k):
         return float(np.mean([x[k] for x in ms]))
 
+    auto, follower = metrics("automated"), metrics("follower")
     assert mean(follower, "mean_speed_sd_mps") < 1.15 * mean(auto, "mean_speed_sd_mps")
     assert mean(follower, "jam_lifetime_s") < mean(auto, "jam_lifetime_s") + 10.0
     # and it does follow: the accelerator is within 0.15 of its ideal on average
-    err = [np.abs(r.ego["accel_pedal"] - r.ego["accel_pedal_ideal"])[(r.time_s >= 75)
-                                                                      & (r.time_s < 480)].mean()
-           for r in runs[len(sessions) :]]  # fmt: skip
-    assert float(np.mean(err)) < 0.15
+    assert float(np.mean([_tracking(r) for _, r in groups["follower"]])) < 0.15

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import json
+import shutil
 
 import pandas as pd
 import pytest
@@ -90,6 +91,14 @@ def small_study(tmp_path_factory):
     return run_study(cfg, out, progress=False, echo=lambda *_: None)
 
 
+@pytest.fixture
+def study_copy(small_study, tmp_path):
+    """A copy of the small study's folder, for a test that damages or extends it."""
+    d = tmp_path / "study"
+    shutil.copytree(small_study.directory, d)
+    return d
+
+
 def test_small_study_writes_every_table(small_study):
     d = small_study.directory
     m = pd.read_csv(d / "metrics.csv")
@@ -119,11 +128,8 @@ def test_report_rebuilds_the_same_tables(small_study):
     assert {n: (d / n).read_text() for n in before} == before
 
 
-def test_a_corrupted_run_is_named_and_the_report_is_kept(small_study, tmp_path):
-    import shutil
-
-    d = tmp_path / "copy"
-    shutil.copytree(small_study.directory, d)
+def test_a_corrupted_run_is_named_and_the_report_is_kept(study_copy):
+    d = study_copy
     report = (d / "report.html").read_bytes()
     (d / "runs" / "sub-02_cond-haptic" / "ego.parquet").write_bytes(b"not parquet")
     with pytest.raises(RecordingError, match=r"sub-02_cond-haptic/ego.parquet is corrupted"):
@@ -134,21 +140,15 @@ def test_a_corrupted_run_is_named_and_the_report_is_kept(small_study, tmp_path):
     assert result.exit_code == 2 and "ego.parquet is corrupted" in result.output
 
 
-def test_a_folder_without_study_json_is_refused(small_study, tmp_path):
-    import shutil
-
-    d = tmp_path / "half"
-    shutil.copytree(small_study.directory, d)
+def test_a_folder_without_study_json_is_refused(study_copy):
+    d = study_copy
     (d / "study.json").unlink()  # as after a study that failed half way
     with pytest.raises(RecordingError, match="study.json is missing"):
         analyse(d, echo=lambda *_: None)
 
 
-def test_acceptance_answers_join_the_report(small_study, tmp_path):
-    import shutil
-
-    d = tmp_path / "vdl"
-    shutil.copytree(small_study.directory, d)
+def test_acceptance_answers_join_the_report(study_copy, tmp_path):
+    d = study_copy
     rows = [{"participant": p, "system": sys, **{f"item{i}": (p + i) % 5 - 2 for i in range(1, 10)}}
             for p in (1, 2) for sys in ("haptic", "automated")]  # fmt: skip
     pd.DataFrame(rows).to_csv(tmp_path / "vdl.csv", index=False)

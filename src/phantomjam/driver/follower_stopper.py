@@ -15,7 +15,7 @@ from phantomjam.engine.state import EgoInputs
 from phantomjam.vehicle import pedals_for_accel
 
 
-def follower_stopper_policy(structure, params, state, noise=None):
+def follower_stopper_policy(structure, params, state, noise):
     gap, v, vl, _ = ego_observation(params, state)
     fs = params.follower_stopper
     v_cmd = follower_stopper(

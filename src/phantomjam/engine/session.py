@@ -105,16 +105,19 @@ def run(
         dtype = state.speed_mps.dtype
         xi = noise_draws(state.key, steps, structure.vehicles, dtype)
         xi = jnp.reshape(xi, (per_block, k, structure.vehicles))
-        # The driver's estimation errors draw from their own stream, so that switching them on
-        # changes no traffic draw; without them the policy gets zeros (no draw, no cost).
         if structure.driver_noise:
-            key = jax.random.fold_in(jax.random.wrap_key_data(state.key), DRIVER_STREAM)
-            eta = noise_draws(jax.random.key_data(key), steps, 2, dtype)
+            eta = noise_draws(driver_key, steps, 2, dtype)
             eta = jnp.reshape(eta, (per_block, k, 2))
         else:
             eta = jnp.zeros((per_block, k, 2), dtype)
         return jax.lax.scan(interval, state, (xi, eta, u), length=per_block)
 
+    # The driver's estimation errors draw from their own stream (the run's key never changes),
+    # so that switching them on changes no traffic draw; without them the policy gets zeros
+    # (no draw, no cost).
+    driver_key = jax.random.key_data(
+        jax.random.fold_in(jax.random.wrap_key_data(state.key), DRIVER_STREAM)
+    )
     shaped = (
         None
         if inputs is None
