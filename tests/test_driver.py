@@ -168,5 +168,9 @@ def test_a_follower_within_a_fifth_of_a_second_keeps_the_automation_result(guida
     auto, follower = metrics("automated"), metrics("follower")
     assert mean(follower, "mean_speed_sd_mps") < 1.15 * mean(auto, "mean_speed_sd_mps")
     assert mean(follower, "jam_lifetime_s") < mean(auto, "jam_lifetime_s") + 10.0
-    # and it does follow: the accelerator is within 0.15 of its ideal on average
-    assert float(np.mean([_tracking(r) for _, r in groups["follower"]])) < 0.15
+    # and it does follow: the accelerator is within 0.15 of its ideal on average, where the
+    # automation drives (a supervisor who took over before the failure drives the pedals
+    # themselves: with the perception errors stationary from t = 0, participant 4 does, at 20 s)
+    kept = [r for _, r in groups["follower"]
+            if r.summary.takeover_s is None or r.summary.takeover_s >= 480.0]  # fmt: skip
+    assert kept and float(np.mean([_tracking(r) for r in kept])) < 0.15

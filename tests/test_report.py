@@ -95,6 +95,10 @@ def test_dz_is_t_over_root_n_with_the_noncentral_t_interval():
     d, lo, hi = dz_interval(2.2, 24)
     assert dz_interval(-2.2, 24) == pytest.approx((-d, -hi, -lo))
     assert all(math.isnan(x) for x in dz_interval(float("nan"), 24))
+    # two pairs (df = 1): SciPy's noncentral t gives NaN far in its tail (t = −3.62, λ ≈ 8.4);
+    # the interval still comes out, the mirror image of t = +3.62's
+    d, lo, hi = dz_interval(3.620140526183386, 2)
+    assert dz_interval(-3.620140526183386, 2) == pytest.approx((-d, -hi, -lo))
 
 
 def test_risk_difference_uses_the_agresti_min_interval():

@@ -16,12 +16,11 @@ import jax.numpy as jnp
 
 from phantomjam.arrays import Array
 from phantomjam.engine.params import Params, Structure
-from phantomjam.engine.state import State
+from phantomjam.engine.state import DRIVER_STREAM, State
 from phantomjam.engine.step import noise_draws, step
 from phantomjam.signals import CAR_SIGNALS, DIRECT_CONSTANTS, EgoInputs, EgoSignals
 
 Policy = Callable[[Structure, Params, State, jnp.ndarray], tuple[EgoInputs, State]]
-DRIVER_STREAM = 0x5EED  # fold of the run's key for the driver's own random draws
 
 
 class TrafficFrame(NamedTuple):

@@ -55,6 +55,18 @@ class State(NamedTuple):
 _gaps = jax.jit(kinematics.gaps)
 _resistance = jax.jit(resistance)
 _key_data = jax.jit(lambda seed: jax.random.key_data(jax.random.key(seed)))
+DRIVER_STREAM = 0x5EED  # fold of the run's key for the driver's own random draws
+# The driver stream's draw for the errors at t = 0: an index no step reaches (a step k draws
+# fold_in(driver key, k), k < 2³¹).
+INITIAL_ERROR_INDEX = 0xFFFFFFFF
+
+
+@jax.jit
+def _stationary_error(key_data):
+    """Two unit normals from the driver's own stream: the estimation errors at t = 0 drawn from
+    the stationary distribution N(0, 1) of their unit OU processes."""
+    driver = jax.random.fold_in(jax.random.wrap_key_data(key_data), DRIVER_STREAM)
+    return jax.random.normal(jax.random.fold_in(driver, INITIAL_ERROR_INDEX), (2,))
 
 
 def _f32(x) -> np.ndarray:
@@ -114,14 +126,21 @@ def rig_init() -> RigState:
     )
 
 
-def driver_init(structure: Structure, traffic: TrafficState) -> DriverState:
+def driver_init(structure: Structure, traffic: TrafficState, key_data=None) -> DriverState:
     """At rest; the memory filled with the first perception (what the driver recalls before
-    t = T_r)."""
+    t = T_r). With estimation errors on (``structure.driver_noise``) they start stationary: a
+    unit OU process that has run for long is N(0, 1), so the errors at t = 0 are drawn from it
+    (from ``key_data``, the run's key), not set to 0 (which would make the first tens of
+    seconds, τ̃ = 20 s, a driver who perceives better than later)."""
     obs = np.array([traffic.gap_m[0], traffic.speed_mps[0], traffic.speed_mps[-1], 0.0],
                    dtype=np.float32)  # fmt: skip
     return DriverState(
         memory=np.tile(obs, (structure.delay_slots, 1)),
-        error=np.zeros(2, dtype=np.float32),
+        error=(
+            np.asarray(_stationary_error(key_data), dtype=np.float32)
+            if structure.driver_noise and key_data is not None
+            else np.zeros(2, dtype=np.float32)
+        ),
         foot=np.asarray(0, dtype=np.int32),
         foot_transit_s=_f32(0.0),
         foot_command_rad=np.zeros(2, dtype=np.float32),
@@ -143,13 +162,14 @@ def session_init(scenario: Scenario, traffic: TrafficState) -> SessionState:
 
 def initial_state(scenario: Scenario, structure: Structure) -> State:
     traffic = traffic_init(scenario)
+    key = np.asarray(_key_data(np.int32(scenario.seed)))
     return State(
         step=np.asarray(0, dtype=np.int32),
-        key=np.asarray(_key_data(np.int32(scenario.seed))),
+        key=key,
         traffic=traffic,
         car=car_init(scenario),
         rig=rig_init(),
-        driver=driver_init(structure, traffic),
+        driver=driver_init(structure, traffic, key),
         session=session_init(scenario, traffic),
     )
 

@@ -113,8 +113,15 @@ def dz_interval(t: float, n: int, level: float = 0.95) -> tuple[float, float, fl
     # the interval is ≈ t ± 1.96·√(1 + t²/2df) (normal approximation): bracket well outside it,
     # where the tails are tiny but not yet lost to underflow
     width = 1.0 + 4.0 * math.sqrt(1.0 + t * t / (2 * df))
-    lo = brentq(lambda lam: nct.sf(t, df, lam) - tail, t - width, t + width)
-    hi = brentq(lambda lam: nct.cdf(t, df, lam) - tail, t - width, t + width)
+
+    # SciPy's noncentral t can return NaN far in a tail (df = 1, t = −3.62, λ = 8.4); there the
+    # probability is its limit: cdf → 0 (sf → 1) as λ grows past t, cdf → 1 (sf → 0) below it
+    def cdf(lam):
+        p = float(nct.cdf(t, df, lam))
+        return p if math.isfinite(p) else float(lam < t)
+
+    lo = brentq(lambda lam: (1.0 - cdf(lam)) - tail, t - width, t + width)
+    hi = brentq(lambda lam: cdf(lam) - tail, t - width, t + width)
     return t / root, lo / root, hi / root
 
 
