@@ -23,6 +23,7 @@ from phantomjam.study.metrics import (
     study_cut_s,
     throughput_vpm,
     transient_end_s,
+    wave_speed_sd_mps,
 )
 
 DT = 0.1
@@ -147,6 +148,29 @@ def test_session_metrics_windows():
     assert m["min_gap_after_failure_m"] == pytest.approx(8 - 29.9) and m["collision"] == 1.0
     none = session_metrics(_session(None), 5.0, 30.0, MetricParams())
     assert math.isnan(none["min_gap_after_failure_m"]) and math.isnan(none["collision"])
+
+
+def test_wave_amplitude_is_the_speed_sd_over_the_last_minute():
+    # Two cars over [0, 120 s) at 10 Hz. Car 0 stands still until 30 s, then drives 5 m/s:
+    # over the last minute [60, 120) it is constant, SD 0. Car 1 alternates 4.5 and 7 m/s every
+    # 0.1 s (a "solved" jam still oscillating): 600 samples, 300 of each, mean 5.75, squared
+    # deviations 1.25² each, sample SD √(600·1.5625/599) = 1.25·√(600/599) = 1.251043…
+    t = np.arange(0, 120, DT)
+    car0 = np.where(t < 30, 0.0, 5.0)
+    car1 = np.where(np.arange(t.size) % 2 == 0, 4.5, 7.0)
+    v = np.stack([car0, car1], axis=1)
+    expected = (0.0 + 1.25 * math.sqrt(600 / 599)) / 2
+    assert wave_speed_sd_mps(t, v, end_s=120.0) == pytest.approx(expected)
+    # the window closes at the end: the samples from 120 s on do not count
+    t2 = np.arange(0, 150, DT)
+    v2 = np.concatenate([v, np.full((300, 2), 100.0)])
+    assert wave_speed_sd_mps(t2, v2, end_s=120.0) == pytest.approx(expected)
+    # a window of 100 s reaches back into car 0's standstill: [20, 120) holds 100 samples at 0
+    # and 900 at 5 m/s, mean 4.5, SD √((100·4.5² + 900·0.5²)/999) = √(2250/999)
+    long = wave_speed_sd_mps(t, v, end_s=120.0, window_s=100.0)
+    car1_sd = 1.25 * math.sqrt(1000 / 999)
+    assert long == pytest.approx((math.sqrt(2250 / 999) + car1_sd) / 2)
+    assert wave_speed_sd_mps(t, np.full_like(v, 6.0), end_s=120.0) == 0.0  # a settled ring
 
 
 def test_from_csv_matches_the_arrays(tmp_path):

@@ -1,5 +1,5 @@
 """Command line: ``phantomjam study | report | simulate | replay | plot | calibrate | sweep |
-config | drive | pedal-sim``.
+config | drive | pedal-sim | fit``.
 
 Exit codes: 0 success, 2 bad input (a config field, a file, a file-system fault such as a full
 disk), with one line that names it.
@@ -234,6 +234,72 @@ def simulate(
     if plot:
         with _bad_input():
             _plot(rec, out / "figures")
+
+
+@app.command()
+def fit(
+    runs: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Run folders of one participant's manual drives (ego.parquet, …)."),
+    ] = None,
+    out: Annotated[Path, typer.Option("--out", help="The result (JSON).")] = Path("fit.json"),
+    population: Annotated[
+        Path | None,
+        typer.Option(
+            "--population",
+            help="A study folder: fit every participant's manual drive(s) and write a"
+            " population file (the study config's population_file).",
+        ),
+    ] = None,
+    bootstrap: Annotated[
+        int, typer.Option(help="Block-bootstrap replicates for the 95 % intervals (0: none).")
+    ] = 100,
+    block_s: Annotated[float, typer.Option("--block-s", help="Bootstrap block [s].")] = 20.0,
+    seed: Annotated[int, typer.Option(help="Seed of the bootstrap.")] = 0,
+    anticipates: Annotated[
+        bool, typer.Option(help="The driver anticipates over the reaction time (the HDM).")
+    ] = True,
+    free_accel: Annotated[
+        bool,
+        typer.Option(help="Also fit the maximum acceleration a (else the recording's value)."),
+    ] = False,
+    model: Annotated[
+        str | None,
+        typer.Option(help="idm | iidm | acc: the intent's model (default: the recording's)."),
+    ] = None,
+) -> None:
+    """Estimate a driver's reaction time and time headway (95 % block-bootstrap intervals)
+    from the recordings of their manual drives, or (--population) every participant of a
+    study as a population file. Method and its limits: docs/validation.md."""
+    if (runs and population) or not (runs or population):
+        raise _fail("give run folders or --population STUDY_DIR (one of the two)")
+    if model is not None and model not in ("idm", "iidm", "acc"):
+        raise _fail(f"--model {model!r}: unknown (allowed: idm, iidm, acc)")
+    if bootstrap < 0:
+        raise _fail(f"--bootstrap {bootstrap}: must be ≥ 0")
+    if not 0 < block_s <= 600:
+        raise _fail(f"--block-s {block_s:g}: allowed 0 < block-s ≤ 600")
+    _configure_host()
+    from phantomjam.analysis.fit import fit_population, fit_runs, write_json
+
+    options = dict(bootstrap=bootstrap, block_s=block_s, seed=seed, anticipates=anticipates,
+                   model=model, free_accel=free_accel)  # fmt: skip
+    start = time.perf_counter()
+    with _bad_input():
+        if population is not None:
+            result = fit_population(population, **options)
+            what = f"{len(result['people'])} participants of {population}"
+        else:
+            result = fit_runs(runs or [], **options)
+            p = result["parameters"]
+            r, h = p["reaction_time_s"], p["time_headway_s"]
+            typer.echo(
+                f"reaction time {r['estimate']:.2f} s, time headway {h['estimate']:.2f} s"
+                f" (from {len(result['runs'])} drives)"
+            )
+            what = f"{len(result['runs'])} drives"
+        write_json(out, result)
+    typer.echo(f"fitted {what} in {time.perf_counter() - start:.1f} s: {out}")
 
 
 def _list_presets() -> None:

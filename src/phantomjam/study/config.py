@@ -18,6 +18,7 @@ from typing import Any, Literal
 from pydantic import Field, model_validator
 
 from phantomjam.config import (
+    ConfigError,
     Metrics,
     Scenario,
     _Section,
@@ -27,10 +28,12 @@ from phantomjam.config import (
     preset_data,
     read_config_file,
     read_toml,
+    set_dotted,
 )
 from phantomjam.study import texts
 
 STUDY_FORMAT = "phantomjam.study/1"  # the manifest a study folder's study.json holds
+POPULATION_FORMAT = "phantomjam.population/1"  # a population file (`phantomjam fit --population`)
 
 Condition = Literal["manual", "haptic", "automated"]
 
@@ -208,6 +211,13 @@ class MetricParams(Metrics):
     braking_merge_s: float = Field(
         5.0, ge=0, le=60, description="Brake peaks within this time form one braking instance [s]."
     )
+    wave_window_s: float = Field(
+        60.0,
+        gt=0,
+        le=3600,
+        description="The wave amplitude (wave_speed_sd_mps, beyond the seed) is the all-car speed"
+        " SD over the analysis window's last this long [s]; a choice: the last minute.",
+    )
 
 
 class Statistics(_Section):
@@ -312,6 +322,18 @@ class StudyConfig(_Section):
         description="Participant parameters: dotted scenario field → distribution; a table"
         " here changes the default population (DEFAULT_POPULATION) entry by entry.",
     )
+    population_file: Path | None = Field(
+        None,
+        description="A population file of fitted people (JSON, from `phantomjam fit"
+        " --population`): participant i takes person ((i − 1) mod n)'s fitted parameters over"
+        " the ones it draws from `population`. Read when the config is loaded; its people are"
+        " kept in `people`.",
+    )
+    people: tuple[dict[str, float], ...] = Field(
+        (),
+        description="The fitted people (dotted scenario field → value each), read from"
+        " population_file: kept in study.json, so that a study folder needs no other file.",
+    )
     scenario: dict[str, Any] = Field(
         default_factory=dict, description="The base scenario (a Scenario table)."
     )
@@ -319,11 +341,14 @@ class StudyConfig(_Section):
     @model_validator(mode="before")
     @classmethod
     def _population_over_defaults(cls, data: Any) -> Any:
-        """A ``population`` table changes the default population entry by entry."""
+        """A ``population`` table changes the default population entry by entry; a
+        ``population_file`` fills ``people`` (unless they are given, as in a study.json)."""
         if isinstance(data, dict) and isinstance(data.get("population"), dict):
             merged: dict[str, Any] = {k: v.model_dump() for k, v in DEFAULT_POPULATION.items()}
             merged.update(data["population"])
             data = {**data, "population": merged}
+        if isinstance(data, dict) and data.get("population_file") and not data.get("people"):
+            data = {**data, "people": read_population_file(data["population_file"])}
         return data
 
     @model_validator(mode="after")
@@ -358,9 +383,58 @@ class StudyConfig(_Section):
             )
         return self
 
+    @model_validator(mode="after")
+    def _people_are_scenarios(self) -> StudyConfig:
+        """Every fitted person's parameters are scenario fields within their ranges (the error
+        names the file and the person)."""
+        where = f"population_file {self.population_file}" if self.population_file else "people"
+        base = Scenario().model_dump()
+        for i, person in enumerate(self.people, start=1):
+            data = _copy_tree(base)
+            for key, value in person.items():
+                try:
+                    set_dotted(data, key, value, must_exist=True)
+                except ConfigError:
+                    raise ValueError(f"{where}: person {i}: {key} is no scenario field") from None
+            try:
+                build(Scenario, data)
+            except ConfigError as e:
+                raise ValueError(
+                    f"{where}: person {i}: {str(e).removeprefix('invalid config: ')}"
+                ) from None
+        return self
+
     def base_scenario(self) -> Scenario:
         """The ``[scenario]`` table as a validated Scenario (errors say ``scenario.…``)."""
         return build(Scenario, self.scenario, prefix="scenario.")
+
+
+def _copy_tree(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: _copy_tree(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
+def read_population_file(path: str | Path) -> list[dict[str, float]]:
+    """The people of a population file (``phantomjam fit --population``): each one's fitted
+    parameters; a missing or malformed file raises ConfigError naming it."""
+    p = Path(path)
+    data = read_config_file(p, "JSON", json.loads, json.JSONDecodeError)
+    if not isinstance(data, dict) or data.get("format") != POPULATION_FORMAT:
+        raise ConfigError(f"population_file {p} is not a phantomjam population file"
+                          f" (format {POPULATION_FORMAT!r}; `phantomjam fit --population`"
+                          " writes one)")  # fmt: skip
+    people = data.get("people")
+    if not isinstance(people, list) or not people:
+        raise ConfigError(f"population_file {p} holds no people")
+    out = []
+    for i, person in enumerate(people, start=1):
+        params = person.get("parameters") if isinstance(person, dict) else None
+        if not isinstance(params, dict) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in params.values()
+        ):
+            raise ConfigError(f"population_file {p}: person {i} has no table of numeric parameters")
+        out.append({str(k): float(v) for k, v in params.items()})
+    return out
 
 
 def analysis_end_s(cfg: StudyConfig) -> float:

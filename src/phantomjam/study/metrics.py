@@ -17,11 +17,18 @@ mean_speed_sd_mps          all vehicles, [c, end)           mean over vehicles o
 jam_lifetime_s             all vehicles, [0, end)           last time any vehicle stands still;
                                                             end = not solved
 jam_solved                 —                                lifetime < end
+wave_speed_sd_mps          all vehicles, [end − w, end)     mean over vehicles of the speed SD
+                                                            over the window's last w (60 s)
 throughput_vpm             all vehicles, [0, end)           origin crossings per minute
 mean_speed_mps             all vehicles, [c, end)           mean over vehicles of the mean speed
 min_gap_after_failure_m    ego, [failure, session end]      min bumper gap
 collision                  —                                min_gap_after_failure_m < 0
 =========================  ===============================  ===================================
+
+``wave_speed_sd_mps`` is a measure beyond the seed: a jam "solved" by the standstill criterion
+(nobody stands still at the end) can still oscillate, say between 4.5 and 7 m/s; the speed SD of
+every car over the analysis window's last minute (``metrics.wave_window_s``) says how much wave
+is left, 0 for a settled ring. The report shows it beside ``jam_solved``.
 
 The seed computes throughput over the whole 8-minute session (count ÷ 8) and the lifetime
 from the start, so neither takes the cut.
@@ -64,6 +71,9 @@ REGISTRY: tuple[Metric, ...] = (
     Metric("mean_speed_sd_mps", "mean speed SD, all cars", "m/s", "value", None, 2),
     Metric("jam_lifetime_s", "jam lifetime", "s", "value", None, 0),
     Metric("jam_solved", "jam solved", "", "event", None, 0),
+    Metric(
+        "wave_speed_sd_mps", "wave amplitude: speed SD, all cars, last min", "m/s", "value", None, 2
+    ),
     Metric("throughput_vpm", "throughput", "veh/min", "value", None, 1),
     Metric("mean_speed_mps", "mean speed", "m/s", "value", None, 2),
     Metric("min_gap_after_failure_m", "minimal gap after the failure", "m", "value", _FAILING, 2),
@@ -250,6 +260,16 @@ def _step(t) -> float:
     return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
 
 
+def wave_speed_sd_mps(traffic_time_s, traffic_speed_mps, end_s: float, window_s: float = 60.0):
+    """The wave left at the end: the mean over vehicles of each one's speed SD (N − 1) over
+    [end_s − window_s, end_s) (from 0 if the window is longer than that) [m/s]."""
+    t = np.asarray(traffic_time_s, float)
+    v = np.asarray(traffic_speed_mps, float)[_window(t, max(end_s - window_s, 0.0), end_s)]
+    if v.shape[0] < 2:
+        return math.nan
+    return float(np.mean(np.std(v, axis=0, ddof=1)))
+
+
 def min_gap_after(time_s, gap_m, failure_time_s: float) -> float:
     t, g = np.asarray(time_s, float), np.asarray(gap_m, float)
     after = t >= failure_time_s - _EPS_S
@@ -282,6 +302,9 @@ def session_metrics(s: SessionData, cut_s: float, end_s: float, p: MetricParams)
         "mean_speed_sd_mps": float(np.mean([speed_sd(v[:, i]) for i in range(v.shape[1])])),
         "jam_lifetime_s": lifetime,
         "jam_solved": float(solved),
+        "wave_speed_sd_mps": wave_speed_sd_mps(
+            s.traffic_time_s, s.traffic_speed_mps, end_s, p.wave_window_s
+        ),
         "throughput_vpm": throughput_vpm(
             s.traffic_time_s, s.traffic_position_m, s.ring_length_m, end_s
         ),

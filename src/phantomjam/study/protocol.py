@@ -8,7 +8,9 @@
   orders have one participant more.
 * **Participants**: each draws its parameters from the population with its own random stream,
   ``SeedSequence([seed, i])``, so participant i is the same person whatever N is, and keeps
-  them in all its conditions (the design is paired).
+  them in all its conditions (the design is paired). With fitted people (``population_file``,
+  from ``phantomjam fit --population``) participant i then takes person ((i − 1) mod n)'s
+  fitted parameters over its draws (the draws, and so every other parameter, stay the same).
 * **Sessions**: the traffic's seed is the participant's too, the same in its three conditions
   (common random numbers: a paired comparison then sees the condition, not a different
   traffic draw). Manual sessions last ``session.duration_s``; haptic and automated ones fail at
@@ -72,6 +74,8 @@ def participant(cfg: StudyConfig, number: int) -> Participant:
     ss = np.random.SeedSequence([cfg.seed, number])
     rng = np.random.default_rng(ss)
     params = {key: cfg.population[key].draw(rng) for key in sorted(cfg.population)}
+    if cfg.people:  # fitted people (population_file) over the draws, in turn
+        params.update(cfg.people[(number - 1) % len(cfg.people)])
     seed = int(ss.generate_state(1)[0] % 2**31)
     return Participant(number, all_orders[(number - 1) % len(all_orders)], params, seed)
 

@@ -18,6 +18,7 @@ from phantomjam.sweep.spec import SweepSpec  # noqa: E402
 PANELS = (
     ("jam_lifetime_s", "mean jam lifetime [s]", "magma_r"),
     ("jam_solved", "share of jams dissolved", "viridis"),
+    ("wave_speed_sd_mps", "wave left: speed SD, all cars, last min [m/s]", "magma_r"),
     ("ego_speed_sd_mps", "ego speed SD [m/s] (comfort)", "cividis"),
 )
 
