@@ -258,6 +258,45 @@ class HumanDriver(_Section):
         description="Off the accelerator nothing guides: the adaptation fades with this time"
         " constant [s].",
     )
+    stiffness_weber: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="Weber fraction W of the driver's stiffness perception: of the guidance's"
+        " stiffness change Δk only sign(Δk)·max(|Δk| − W·K, 0) is felt, K the normal pedal's"
+        " stiffness [-] (0: every change felt). ≈ 0.15 (Bergmann Tiest & Kappers 2009) to"
+        " 0.22–0.23 (Tan et al. 1995; Jones & Hunter 1990); phantomjam.driver.perception.",
+    )
+    force_jnd: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="Force JND J: of the guidance force ΔF only sign(ΔF)·max(|ΔF| − J·F_ref, 0)"
+        " is felt, F_ref = F0 + K·θ the normal pedal's force at that angle [-] (0: every force"
+        " felt). ≈ 0.07 (Pang, Tan & Durlach 1991, the hand; a foot value: Abbink & van der"
+        " Helm 2004). With stiffness_weber too, the larger felt part counts.",
+    )
+    release_coasts: bool = Field(
+        False,
+        description="The guidance read as coasting: what the driver learnt from it moves the"
+        " accelerator only, at most to 0 (coasting), and never sends the foot to the brake —"
+        " braking stays the driver's own judgement. False: it shifts the whole pedal intention"
+        " (a learnt 'release' also brakes sooner).",
+    )
+    haptic_force_task: bool = Field(
+        False,
+        description="In haptic, the foot on the accelerator holds a force, not a position (it"
+        " keeps its push and lets the pedal give): its stiffness and damping are divided by"
+        " force_task_admittance_ratio (Abbink, Mulder & van der Helm 2011; Mulder 2007's"
+        " hypothesis for haptic feedback). Manual and the brake keep the position task.",
+    )
+    force_task_admittance_ratio: float = Field(
+        40.0,
+        ge=1,
+        le=1000,
+        description="Ankle–foot admittance of a force task over a position task below 0.5 Hz"
+        " [-] (Abbink 2007, World Haptics: up to 40×).",
+    )
     takeover_ttc_s: float | None = Field(
         None,
         gt=0,

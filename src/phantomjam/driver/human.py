@@ -10,7 +10,9 @@
    anticipation). The intended acceleration goes through the driver's model of
    the car (:func:`phantomjam.vehicle.pedals_for_accel`, steady state) to intended pedal
    positions, shifted by what a compliant driver has learnt from the haptic guidance
-   (``DriverState.compliance_rad``, phantomjam.engine.ego).
+   (``DriverState.compliance_rad``, phantomjam.engine.ego) — or, for a driver who reads the
+   guidance as coasting (``release_coasts``), the accelerator alone, down to 0 at most
+   (:func:`adapt_intent`).
 2. **The foot between the pedals.** One foot: it is on the accelerator or on the brake. It
    goes to the brake once the intent asks for more than ``brake_onset`` of it, back to the
    accelerator once the intent asks for any accelerator; the move takes ``pedal_move_s``,
@@ -61,6 +63,21 @@ def foot_step(hp, foot, transit_s, accel_intent, brake_intent, dt):
     return foot, transit_s, accel_pedal, brake_pedal
 
 
+def adapt_intent(accel_intent, brake_intent, learnt, coasts):
+    """The pedal intention (accelerator, brake; fractions of travel) with what the driver learnt
+    from the guidance, ``learnt`` (a fraction of the accelerator's travel). Not coasting: the
+    whole intention accel − brake shifts by it (a learnt "release" also brakes sooner).
+    Coasting (``coasts`` > 0.5): it shifts the accelerator only, never below 0, and only when
+    the driver's own intent is not to brake; the brake is the driver's own."""
+    shifted = accel_intent - brake_intent + learnt
+    coast_accel = jnp.where(brake_intent > 0.0, 0.0, jnp.clip(accel_intent + learnt, 0.0, 1.0))
+    coasting = coasts > 0.5
+    return (
+        jnp.where(coasting, coast_accel, jnp.clip(shifted, 0.0, 1.0)),
+        jnp.where(coasting, brake_intent, jnp.clip(-shifted, 0.0, 1.0)),
+    )
+
+
 def human_policy(structure, params, state, noise):
     hp = params.human
     slots = structure.delay_slots
@@ -76,13 +93,11 @@ def human_policy(structure, params, state, noise):
     wish = accel(structure.human_model, gap, v, vl, al, hp.car_following)
     wish = jnp.maximum(wish, -params.vehicle.max_brake_decel_mps2)
     accel_intent, brake_intent = pedals_for_accel(params.vehicle, wish, state.traffic.speed_mps[0])
-    # what the driver learnt from the guidance (phantomjam.engine.ego), in pedal fractions
-    adapted = (
-        accel_intent
-        - brake_intent
-        + state.driver.compliance_rad / params.ego_control.controller.accel_pedal.max_angle_rad
-    )
-    accel_intent, brake_intent = jnp.clip(adapted, 0.0, 1.0), jnp.clip(-adapted, 0.0, 1.0)
+    # what the driver learnt from the guidance (phantomjam.engine.ego), in pedal fractions:
+    # added to the whole pedal intention, or (release_coasts) to the accelerator only, down to
+    # 0 at most — the brake then stays the driver's own
+    learnt = state.driver.compliance_rad / params.ego_control.controller.accel_pedal.max_angle_rad
+    accel_intent, brake_intent = adapt_intent(accel_intent, brake_intent, learnt, hp.release_coasts)
     foot, transit, accel_pedal, brake_pedal = foot_step(
         hp, state.driver.foot, state.driver.foot_transit_s, accel_intent, brake_intent, params.dt_s
     )

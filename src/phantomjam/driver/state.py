@@ -22,6 +22,7 @@ class HumanParams(NamedTuple):
     error_decay: Array  # exp(−dt/τ̃) of the unit Wiener-like (OU) error processes
     pedal_move_s: Array
     brake_onset: Array
+    release_coasts: Array  # 1.0: the learnt guidance moves the accelerator only, down to 0
 
 
 class FollowerStopperParams(NamedTuple):

@@ -24,11 +24,15 @@ accelerator angle; the policy adds it to the whole pedal intention, so it also s
 goes to the brake): a compliant driver lets the guidance force they feel on the accelerator beyond
 the normal pedal's move their intention, dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c — c = 0 ignores it,
 c = 1 follows it until it vanishes (at the ideal angle); off the accelerator δ fades to 0 with the
-memory time τ_m (``compliance_memory_s``). A stiff foot (high K_f) holds its angle against the
-haptic force; a relaxed one yields. In ``automated`` the feet are off both pedals until the driver
-takes over (``EgoInputs.takeover``, from the driver's supervision, phantomjam.driver.human); from
-then on the automation is overridden for the rest of the session (the seed's takeover): both pedals
-are the manual ones and the driver's own intent drives them.
+memory time τ_m (``compliance_memory_s``). The compliance sees only the part of the guidance
+force above the driver's perceptual threshold (phantomjam.driver.perception). A stiff foot (high
+K_f) holds its angle against the haptic force; a relaxed one yields; a force-task foot
+(``haptic_force_task``, in haptic, on the accelerator) keeps its push with K_f and b_f divided by
+the admittance ratio, so the pedal gives to the guidance at once. In ``automated`` the feet are
+off both pedals until the driver takes over (``EgoInputs.takeover``, from the driver's
+supervision, phantomjam.driver.human); from then on the automation is overridden for the rest of
+the session (the seed's takeover): both pedals are the manual ones and the driver's own intent
+drives them.
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ import jax.numpy as jnp
 
 from phantomjam import kinematics, vehicle
 from phantomjam.arrays import Array
-from phantomjam.control.shared import AUTOMATED, MANUAL, guide, render
+from phantomjam.control.shared import AUTOMATED, HAPTIC, MANUAL, guide, render
+from phantomjam.driver.perception import felt_guidance_n
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import DriverState, RigState, State
 from phantomjam.pedal.dynamics import elastic_force, pedal_step
@@ -177,18 +182,25 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     forget = h / ec.compliance_memory_s
     per_rad = (1.0 / acc_p.max_angle_rad, 1.0 / brk_p.max_angle_rad)
     per_newton = ec.compliance / jnp.maximum(acc_p.stiffness_npr, 1e-6)
+    # a force-task foot (in haptic, on the guided accelerator) keeps its push and lets the pedal
+    # give: its stiffness and damping divided by the admittance ratio. A haptic pedal without
+    # guidance (no haptic gain) is the manual pedal, and the foot holds its position as there.
+    guided = (cp.haptic_release_npr2 > 0.0) | (cp.haptic_press_npr2 > 0.0)
+    yields = (condition == HAPTIC) & guided & (ec.haptic_force_task > 0.5)
+    accel_foot = jnp.where(yields, 1.0 / ec.force_task_admittance_ratio, 1.0)
 
-    def foot(p, on, command):
+    def foot(p, on, command, admittance):
         """Force, stiffness and damping of the foot on one pedal (0 when off): the force the
         normal pedal needs at the command angle, F0 + K·φ, plus the foot's spring-damper
-        around it, K_f·(φ − θ) − b_f·θ̇ (K_f·θ and b_f go to the pedal's integrator)."""
-        k_f = jnp.where(on, ec.foot_stiffness_npr, 0.0)
+        around it, K_f·(φ − θ) − b_f·θ̇ (K_f·θ and b_f go to the pedal's integrator), both
+        scaled by ``admittance`` (1: a position task)."""
+        k_f = jnp.where(on, ec.foot_stiffness_npr * admittance, 0.0)
         push = jnp.where(on, p.preload_n + p.stiffness_npr * command, 0.0) + k_f * command
-        return push, k_f, jnp.where(on, ec.foot_damping_nspr, 0.0)
+        return push, k_f, jnp.where(on, ec.foot_damping_nspr * admittance, 0.0)
 
-    def press(p, on, command, angle, rate, elastic_n, tangent_npr, damping_nspr):
+    def press(p, on, command, angle, rate, elastic_n, tangent_npr, damping_nspr, admittance=1.0):
         """One pedal over a substep: the loader's reaction plus the foot on it."""
-        push, k_f, b_f = foot(p, on, command)
+        push, k_f, b_f = foot(p, on, command, admittance)
         return pedal_step(p, angle, rate, push, elastic_n + k_f * angle, tangent_npr + k_f,
                           damping_nspr + b_f, h)  # fmt: skip
 
@@ -211,6 +223,8 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         # accelerator nothing guides, and δ fades with the memory time τ_m. ΔF = 0 in manual,
         # so manual drivers are unchanged.
         felt = out.accel_force_n - (elastic_force(acc_p, th_a) + acc_p.damping_nspr * w_a)
+        # only the part above the driver's perceptual threshold (phantomjam.driver.perception)
+        felt = felt_guidance_n(acc_p, felt, th_a, ec.stiffness_weber, ec.force_jnd)
         change = jnp.where(
             on_a,
             adapt * (per_newton * felt + (1.0 - ec.compliance) * delta),
@@ -218,7 +232,7 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         )
         delta = jnp.clip(delta - change, -acc_p.max_angle_rad, acc_p.max_angle_rad)
         th_a, w_a = press(acc_p, on_a, phi_a, th_a, w_a, out.accel_elastic_n,
-                          out.accel_tangent_npr, out.accel_damping_nspr)  # fmt: skip
+                          out.accel_tangent_npr, out.accel_damping_nspr, accel_foot)  # fmt: skip
         th_b, w_b = press(brk_p, on_b, phi_b, th_b, w_b, out.brake_elastic_n,
                           out.brake_tangent_npr, out.brake_damping_nspr)  # fmt: skip
         s_a, s_b = th_a * per_rad[0], th_b * per_rad[1]

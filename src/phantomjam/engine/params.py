@@ -69,6 +69,10 @@ class EgoControlParams(NamedTuple):
     compliance: Array
     compliance_time_s: Array
     compliance_memory_s: Array
+    stiffness_weber: Array  # perceptual thresholds on the felt guidance (0: none)
+    force_jnd: Array
+    haptic_force_task: Array  # 1.0: in haptic the accelerator foot holds a force (0.0: a position)
+    force_task_admittance_ratio: Array
     failure_time_s: Array  # inf when no failure (or in manual)
     fed_gap_m: Array
     end_after_control_s: Array

@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import Field, model_validator
 
 from phantomjam.config import (
@@ -36,32 +37,64 @@ Condition = Literal["manual", "haptic", "automated"]
 
 
 class Distribution(_Section):
-    """One participant parameter's distribution: ``fixed`` (value), ``uniform`` (low…high) or
-    ``normal`` (mean, sd; clipped to low…high when given)."""
+    """One participant parameter's distribution: ``fixed`` (value), ``uniform`` (low…high),
+    ``normal`` (mean, sd; clipped to low…high when given) or ``groups`` (a list of
+    [share, low, high]: with probability share, uniform in low…high). All ``groups`` entries of
+    a participant share one group draw (one attitude per person), so they must list the same
+    shares; the group is drawn from the participant's own stream, apart from the others."""
 
-    dist: Literal["fixed", "uniform", "normal"] = "uniform"
+    dist: Literal["fixed", "uniform", "normal", "groups"] = "uniform"
     value: float | None = None
     low: float | None = None
     high: float | None = None
     mean: float | None = None
     sd: float | None = Field(None, ge=0)
+    groups: tuple[tuple[float, float, float], ...] | None = Field(
+        None, min_length=1, description="[share, low, high] per group; shares sum to 1."
+    )
     source: str = Field("", description="Where the distribution comes from.")
 
     @model_validator(mode="after")
     def _complete(self) -> Distribution:
-        need = {"fixed": ("value",), "uniform": ("low", "high"), "normal": ("mean", "sd")}
+        need = {
+            "fixed": ("value",),
+            "uniform": ("low", "high"),
+            "normal": ("mean", "sd"),
+            "groups": ("groups",),
+        }
         missing = [k for k in need[self.dist] if getattr(self, k) is None]
         if missing:
             raise ValueError(f"dist = {self.dist!r} needs {', '.join(missing)}")
         if self.low is not None and self.high is not None and self.low > self.high:
             raise ValueError(f"low ({self.low}) must not exceed high ({self.high})")
+        for i, (share, low, high) in enumerate(self.groups or ()):
+            if not 0.0 < share <= 1.0:
+                raise ValueError(f"groups[{i}]: share {share} must be in (0, 1]")
+            if low > high:
+                raise ValueError(f"groups[{i}]: low ({low}) must not exceed high ({high})")
+        if self.groups is not None and abs(sum(g[0] for g in self.groups) - 1.0) > 1e-9:
+            raise ValueError(
+                f"groups: the shares sum to {sum(g[0] for g in self.groups):g} (allowed: 1)"
+            )
         return self
 
-    def draw(self, rng) -> float:
+    def shares(self) -> tuple[float, ...]:
+        return tuple(g[0] for g in self.groups or ())
+
+    def group_of(self, u: float) -> int:
+        """The group a participant's group draw ``u`` ∈ [0, 1) falls in (by cumulative share)."""
+        edges = np.cumsum(self.shares())
+        return min(int(np.searchsorted(edges, u, side="right")), len(edges) - 1)
+
+    def draw(self, rng, group_u: float = 0.0) -> float:
         if self.dist == "fixed":
             return float(self.value)
         if self.dist == "uniform":
             return float(rng.uniform(self.low, self.high))
+        if self.dist == "groups":
+            assert self.groups is not None
+            _, low, high = self.groups[self.group_of(group_u)]
+            return float(rng.uniform(low, high))
         x = float(rng.normal(self.mean, self.sd))
         lo = -float("inf") if self.low is None else self.low
         hi = float("inf") if self.high is None else self.high
@@ -123,10 +156,32 @@ DEFAULT_POPULATION: dict[str, Distribution] = {
     "ego.human.foot_damping_nspr": _dist(
         "ankle damping ≈ 0.5–2 N·m·s/rad at the pedal arm (Abbink et al. 2011)", low=2.0, high=10.0
     ),
+    # the guidance felt and followed (docs/validation.md, "Grounded driver mechanisms"; the
+    # default chosen from the sources before it was measured)
+    "ego.human.stiffness_weber": _dist(
+        "stiffness Weber fraction ≈ 0.15 (Bergmann Tiest & Kappers 2009) to 0.23 (Tan et al."
+        " 1995; Jones & Hunter 1990): the published range, per participant",
+        low=0.15,
+        high=0.23,
+    ),
+    "ego.human.release_coasts": _dist(
+        "the seed's guidance is on the accelerator only and says nothing about braking: the"
+        " release cue read as coasting, braking the driver's own (a choice from the mechanism)",
+        dist="fixed",
+        value=1.0,
+    ),
     "ego.human.compliance": _dist(
-        "not measured in the literature: from ignoring the guidance to following it fully",
-        low=0.0,
-        high=1.0,
+        "two attitude groups (polarized acceptance, seed §III; weaker effects in drivers who"
+        " disliked an active accelerator, Hjälmdahl & Várhelyi 2004): rejecting U(0, 0.3),"
+        " accepting U(0.7, 1); shares and ranges are choices — no published compliance values",
+        dist="groups",
+        groups=((0.5, 0.0, 0.3), (0.5, 0.7, 1.0)),
+    ),
+    "ego.human.haptic_force_task": _dist(
+        "the accepting group holds a force task in haptic, the rejecting one a position task"
+        " (Mulder 2007's hypothesis, per attitude group: a choice)",
+        dist="groups",
+        groups=((0.5, 0.0, 0.0), (0.5, 1.0, 1.0)),
     ),
     "ego.human.compliance_time_s": _dist(
         "a choice: adaptation to the felt force within about half a second", dist="fixed", value=0.5
@@ -334,6 +389,12 @@ class StudyConfig(_Section):
             raise ValueError(
                 f"report.example_participant = {self.report.example_participant} exceeds "
                 f"participants = {self.participants}"
+            )
+        grouped = {k: d.shares() for k, d in self.population.items() if d.dist == "groups"}
+        if len(set(grouped.values())) > 1:
+            raise ValueError(
+                "population: the 'groups' entries share one group draw per participant, so they"
+                f" must list the same shares (got {grouped})"
             )
         k = math.factorial(len(self.conditions))
         if self.order == "balanced" and self.participants % k and not self.allow_unbalanced:

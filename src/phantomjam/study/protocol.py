@@ -71,7 +71,10 @@ def participant(cfg: StudyConfig, number: int) -> Participant:
     all_orders = orders(cfg)
     ss = np.random.SeedSequence([cfg.seed, number])
     rng = np.random.default_rng(ss)
-    params = {key: cfg.population[key].draw(rng) for key in sorted(cfg.population)}
+    # one group draw per participant for all 'groups' entries, from a stream of its own (so
+    # the other draws are those of a population without groups)
+    group_u = float(np.random.default_rng(np.random.SeedSequence([cfg.seed, number, 1])).random())
+    params = {key: cfg.population[key].draw(rng, group_u) for key in sorted(cfg.population)}
     seed = int(ss.generate_state(1)[0] % 2**31)
     return Participant(number, all_orders[(number - 1) % len(all_orders)], params, seed)
 
