@@ -118,3 +118,33 @@ def test_the_loaders_render_a_command_until_the_next():
     # the initial command (θ_id = 0) pulls it back up: 25 + 5000·0.15 = 775 N
     rest = render(P, first.guidance, 0.15, 0.0, 0.0, 0.0, AUTOMATED)
     assert float(rest.accel_force_n) == pytest.approx(775.0, abs=1e-3)
+
+
+def test_force_feedback_and_brake_guidance_by_hand():
+    """Designs beyond the seed (docs/guidance.md), in haptic only: force feedback
+    + K_F·(θ − θ_id) on the accelerator, + K_B·(θ_b − θ_b,id) on the brake."""
+    from phantomjam.control.shared import Guidance
+
+    designs = P._replace(
+        haptic_release_npr2=jnp.float32(0.0),
+        haptic_press_npr2=jnp.float32(0.0),
+        haptic_force_release_npr=jnp.float32(100.0),
+        haptic_force_press_npr=jnp.float32(40.0),
+        brake_guidance_npr=jnp.float32(50.0),
+    )
+    # ideal accelerator 1/6 of 0.3 rad = 0.05 rad, ideal brake 0
+    g = Guidance(jnp.float32(7.0), jnp.float32(1.0 / 6.0), jnp.float32(0.0))
+    # θ = 0.15 > 0.05: F0 + K·θ + 100·0.10 = 10 + 15 + 10 = 35 N; brake θ_b = 0.1:
+    # 10 + 10 + 50·0.1 = 25 N; tangents K + K_F = 200 and K + K_B = 150 N/rad
+    out = render(designs, g, 0.15, 0.0, 0.1, 0.0, HAPTIC)
+    assert float(out.accel_force_n) == pytest.approx(35.0, rel=1e-5)
+    assert float(out.accel_tangent_npr) == pytest.approx(200.0, rel=1e-5)
+    assert float(out.brake_force_n) == pytest.approx(25.0, rel=1e-5)
+    assert float(out.brake_tangent_npr) == pytest.approx(150.0, rel=1e-5)
+    # θ = 0.02 < 0.05: the press side, 10 + 2 + 40·(−0.03) = 10.8 N
+    assert float(render(designs, g, 0.02, 0.0, 0.0, 0.0, HAPTIC).accel_force_n) == pytest.approx(
+        10.8, rel=1e-5
+    )
+    # manual: the normal pedals whatever the gains
+    man = render(designs, g, 0.15, 0.0, 0.1, 0.0, MANUAL)
+    assert float(man.accel_force_n) == pytest.approx(25.0) and float(man.brake_force_n) == 20.0

@@ -380,6 +380,27 @@ class Controller(_Section):
     haptic_press_npr2: float = Field(
         30.0, ge=0, le=1e5, description="K_h when the pedal must be pressed [N/rad²] (seed)."
     )
+    haptic_force_release_npr: float = Field(
+        0.0,
+        ge=0,
+        le=1e5,
+        description="Force feedback in haptic: + K_F·(θ − θ_ideal) on the accelerator when it must"
+        " be released [N/rad] (0: none, the seed; Mulder et al. 2011 compare force and stiffness"
+        " feedback; docs/guidance.md).",
+    )
+    haptic_force_press_npr: float = Field(
+        0.0,
+        ge=0,
+        le=1e5,
+        description="Force feedback K_F when the accelerator must be pressed [N/rad] (0: none).",
+    )
+    brake_guidance_npr: float = Field(
+        0.0,
+        ge=0,
+        le=1e5,
+        description="Guidance on the brake in haptic: + K_B·(θ_b − θ_b,ideal) on the brake pedal"
+        " [N/rad] (0: none, the seed — its pilots felt brake guidance unsafe, §II.1).",
+    )
     automation_stiffness_npr: float = Field(
         5000.0, ge=0, le=1e5, description="K_a driving a pedal to its ideal angle [N/rad]."
     )

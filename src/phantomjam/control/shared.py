@@ -23,6 +23,11 @@ Pedal forces are reactions at the pad, positive pushing the pedal up (see phanto
 * haptic (accelerator only): the stiffness becomes K + K_h·(θ − θ_ideal), K_h = 300 N/rad² when
   θ > θ_ideal (release: stiffer) and 30 N/rad² when θ < θ_ideal (press: softer); the brake stays
   manual;
+* designs beyond the seed, in haptic, off by default (docs/guidance.md): *force feedback* on
+  the accelerator, + K_F·(θ − θ_ideal) with K_F by the side of the ideal angle (Mulder et al.
+  2011 compared it with stiffness feedback), alone or beside the stiffness feedback; and
+  *guidance on the brake*, + K_B·(θ_b − θ_b,ideal) on the brake pedal (the seed's pilots felt
+  brake guidance unsafe, §II.1);
 * automated (both pedals): + K_a·(θ − θ_ideal) + b_a·θ̇, driving each pedal to its ideal angle.
   With no foot the pedal settles where F0 + Kθ + K_a(θ − θ_id) = 0, an error
   (F0 + Kθ_id)/(K + K_a) ≤ (10 + 100·0.3)/(100 + 5000) = 0.0078 rad = 2.6 % of the travel.
@@ -52,6 +57,9 @@ class SharedControlParams(NamedTuple):
     brake_pid: PIDGains
     haptic_release_npr2: Array  # K_h when θ > θ_ideal [N/rad²] (seed: 300)
     haptic_press_npr2: Array  # K_h when θ < θ_ideal [N/rad²] (seed: 30)
+    haptic_force_release_npr: Array  # force feedback K_F when θ > θ_ideal [N/rad] (0: none)
+    haptic_force_press_npr: Array  # force feedback K_F when θ < θ_ideal [N/rad] (0: none)
+    brake_guidance_npr: Array  # haptic force feedback on the brake, K_B [N/rad] (0: none)
     automation_stiffness_npr: Array  # K_a [N/rad]
     automation_damping_nspr: Array  # b_a [N·s/rad]
     accel_pedal: PedalParams
@@ -158,6 +166,16 @@ def render(
     )
     acc_el = elastic_force(acc, accel_angle_rad, stiffness)
     brk_el = elastic_force(brk, brake_angle_rad)
+    # designs beyond the seed (off by default): force feedback on the accelerator, and on the
+    # brake, toward the ideal angle, in haptic only
+    k_f = (
+        jnp.where(accel_angle_rad > acc_id, p.haptic_force_release_npr, p.haptic_force_press_npr)
+        * haptic
+    )
+    k_b = p.brake_guidance_npr * haptic
+    acc_el = acc_el + k_f * (accel_angle_rad - acc_id)
+    brk_el = brk_el + k_b * (brake_angle_rad - brk_id)
+    tangent = tangent + k_f
     k_a = jnp.where(automated, p.automation_stiffness_npr, 0.0)
     b_a = jnp.where(automated, p.automation_damping_nspr, 0.0)
     acc_el = acc_el + k_a * (accel_angle_rad - acc_id)
@@ -170,7 +188,7 @@ def render(
         accel_elastic_n=acc_el,
         brake_elastic_n=brk_el,
         accel_tangent_npr=tangent + k_a,
-        brake_tangent_npr=brk.stiffness_npr + k_a,
+        brake_tangent_npr=brk.stiffness_npr + k_a + k_b,
         accel_damping_nspr=acc_c,
         brake_damping_nspr=brk_c,
         accel_force_n=acc_el + acc_c * accel_rate_rps,

@@ -185,7 +185,12 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     # a force-task foot (in haptic, on the guided accelerator) keeps its push and lets the pedal
     # give: its stiffness and damping divided by the admittance ratio. A haptic pedal without
     # guidance (no haptic gain) is the manual pedal, and the foot holds its position as there.
-    guided = (cp.haptic_release_npr2 > 0.0) | (cp.haptic_press_npr2 > 0.0)
+    guided = (
+        (cp.haptic_release_npr2 > 0.0)
+        | (cp.haptic_press_npr2 > 0.0)
+        | (cp.haptic_force_release_npr > 0.0)
+        | (cp.haptic_force_press_npr > 0.0)
+    )
     yields = (condition == HAPTIC) & guided & (ec.haptic_force_task > 0.5)
     accel_foot = jnp.where(yields, 1.0 / ec.force_task_admittance_ratio, 1.0)
 
