@@ -130,7 +130,7 @@ def table(variants: list[str], seeds: list[int]) -> None:
         "jam_lifetime_s": "jam lifetime [s]",
         "jam_solved": "jam unsolved (of all)",
         "min_gap_after_failure_m": "minimal gap after the failure [m]",
-        "collision_after_failure": "collisions after the failure",
+        "collision": "collisions after the failure",
     }
     print("| metric | " + " | ".join(LABELS[v] for v in variants) + " |")
     print("|---|" + "---|" * len(variants))
@@ -154,7 +154,7 @@ def table(variants: list[str], seeds: list[int]) -> None:
                 x = m[m.condition == c][k].dropna()
                 if k == "jam_solved":
                     parts.append(f"{int((~x.astype(bool)).sum())}/{len(x)}")
-                elif k == "collision_after_failure":
+                elif k == "collision":
                     parts.append("—" if c == "manual" else f"{int(x.astype(bool).sum())}/{len(x)}")
                 elif len(x) == 0:
                     parts.append("—")
