@@ -15,7 +15,7 @@ from phantomjam.control.shared import AUTOMATED, HAPTIC, MANUAL, Guidance, rende
 from phantomjam.engine import params_of
 from phantomjam.pedal import pedal_step
 
-P = params_of(Scenario()).ego_control.controller  # the default controller and pedals
+P = params_of(Scenario()).rig.controller  # the default controller and pedals
 DEFAULT = P.accel_pedal
 ANGLE = st.floats(0.0, 0.3)
 RATE = st.floats(-3.0, 3.0)

@@ -10,7 +10,7 @@ from phantomjam.config import Scenario
 from phantomjam.engine import params_of
 from phantomjam.pedal import elastic_force, pedal_step
 
-P = params_of(Scenario()).ego_control.controller  # the default controller and pedals
+P = params_of(Scenario()).rig.controller  # the default controller and pedals
 DEFAULT = P.accel_pedal  # θ_max 0.3 rad, F0 10 N, K 100 N/rad, b 3 N·s/rad, r 0.2 m, 1.5 kg
 K_A, B_A = float(P.automation_stiffness_npr), float(P.automation_damping_nspr)
 

@@ -17,7 +17,7 @@ from phantomjam.control.shared import (
 )
 from phantomjam.engine import params_of
 
-P = params_of(Scenario()).ego_control.controller  # the seed's controller, U = 7 m/s
+P = params_of(Scenario()).rig.controller  # the seed's controller, U = 7 m/s
 FAR = 100.0  # a gap beyond Δx₃: v_cmd = U
 
 

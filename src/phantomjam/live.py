@@ -33,7 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from phantomjam.config import Scenario, with_updates
-from phantomjam.control.shared import AUTOMATED, MANUAL, render
+from phantomjam.control.rig import rendered, rig_mode
+from phantomjam.control.shared import AUTOMATED
 from phantomjam.driver import POLICIES
 from phantomjam.engine import initial_state, params_of, structure_of
 from phantomjam.engine.packed import Packing
@@ -128,15 +129,13 @@ def _observe(structure: Structure, params, state, sig):
     f32 = state.traffic.speed_mps.dtype
     tr, rig, session = state.traffic, state.rig, state.session
     n = structure.ego_substeps
-    ec = params.ego_control
-    cp = ec.controller
+    rp = params.rig
+    cp = rp.controller
     time_s = state.step.astype(f32) * params.dt_s
-    automated = ec.condition == AUTOMATED
+    automated = rp.condition == AUTOMATED
     if structure.active_pedals:
-        condition = jnp.where(automated & rig.taken_over, MANUAL, ec.condition)
-        angle, rate = rig.pedal_angle_rad, rig.pedal_rate_rps
-        out = render(cp, rig.controller.guidance, angle[0], rate[0], angle[1], rate[1],
-                     condition)  # fmt: skip
+        mode = rig_mode(rp, rig.taken_over, jnp.zeros((), bool))
+        out = rendered(rp, rig.controller, rig.loaders, mode.condition)
         servo = automated & ~rig.taken_over
         ideal = (out.accel_ideal * cp.accel_pedal.max_angle_rad,
                  out.brake_ideal * cp.brake_pedal.max_angle_rad)  # fmt: skip
@@ -145,13 +144,13 @@ def _observe(structure: Structure, params, state, sig):
         nan = jnp.full((), jnp.nan, f32)
         servo, ideal, brake_k = jnp.zeros((), bool), (nan, nan), nan
     if sig is None:  # at rest: what the loaders render before the first tick
-        accel0 = rig.pedal_angle_rad[0] / cp.accel_pedal.max_angle_rad
-        brake0 = rig.pedal_angle_rad[1] / cp.brake_pedal.max_angle_rad
+        accel0 = rig.loaders.accel_rad / cp.accel_pedal.max_angle_rad
+        brake0 = rig.loaders.brake_rad / cp.brake_pedal.max_angle_rad
         if structure.active_pedals:
             ego = EgoSignals(
                 tr.speed_mps[0], tr.gap_m[0], accel0, brake0, state.car.drive_force_n,
                 out.v_cmd_mps, out.accel_ideal, out.brake_ideal, out.accel_force_n,
-                out.brake_force_n, out.accel_stiffness_npr, time_s >= ec.failure_time_s,
+                out.brake_force_n, out.accel_stiffness_npr, time_s >= params.session.failure_time_s,
                 ~automated | rig.taken_over,
             )  # fmt: skip
         else:

@@ -2,8 +2,10 @@
 
 ``EgoInputs`` is what comes into the ego each traffic step (from a driver policy, a person, a
 replay); ``EgoSignals`` is what a step gives out about the ego, recorded at the traffic rate
-(``ego.parquet``'s columns are its fields, in order). Neither needs JAX, so the recording and the
-analysis use the names without importing the engine.
+(``ego.parquet``'s columns are its fields, in order). ``PedalAngles``, ``EgoSensors``,
+``FootForces`` and ``FeltForce`` are the signals between the ego's sub-systems at the pedal rate
+(phantomjam.engine.ego wires them; docs/model.md, "Wiring"). None needs JAX, so the recording
+and the analysis use the names without importing the engine.
 """
 
 from __future__ import annotations
@@ -45,6 +47,50 @@ class EgoSignals(NamedTuple):
     accel_pedal_stiffness: Array
     failure_active: Array
     driver_in_control: Array
+
+
+class PedalAngles(NamedTuple):
+    """Both loaders' angles [rad] and rates [rad/s] — what the pedal rig exposes at the pedal
+    rate (its encoders; measured from outside with ``ego.pedal_source = "measured"``)."""
+
+    accel_rad: Array
+    accel_rps: Array
+    brake_rad: Array
+    brake_rps: Array
+
+
+class EgoSensors(NamedTuple):
+    """What the shared controller senses at the pedal rate: the gap to the leader (the fed gap
+    after the failure), the ego's speed and the leader's (held over the traffic step)."""
+
+    gap_m: Array
+    speed_mps: Array
+    lead_speed_mps: Array
+
+
+class FootForce(NamedTuple):
+    """The foot on one pedal as the pedal's integrator takes it: at the pedal's angle θ and
+    rate θ̇ it pushes the pad down with ``force_n − stiffness_npr·θ − damping_nspr·θ̇``
+    (all 0 when the foot is off the pedal)."""
+
+    force_n: Array
+    stiffness_npr: Array
+    damping_nspr: Array
+
+
+class FootForces(NamedTuple):
+    """The force the virtual driver's foot applies to each pedal over a substep."""
+
+    accel: FootForce
+    brake: FootForce
+
+
+class FeltForce(NamedTuple):
+    """The reaction each loader renders at the substep's start, the force the foot on it
+    feels [N] (positive pushing the pedal up)."""
+
+    accel_n: Array
+    brake_n: Array
 
 
 EGO_SIGNALS: tuple[str, ...] = EgoSignals._fields

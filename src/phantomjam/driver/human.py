@@ -10,13 +10,13 @@
    anticipation). The intended acceleration goes through the driver's model of
    the car (:func:`phantomjam.vehicle.pedals_for_accel`, steady state) to intended pedal
    positions, shifted by what a compliant driver has learnt from the haptic guidance
-   (``DriverState.compliance_rad``, phantomjam.engine.ego).
+   (``DriverState.compliance``, phantomjam.driver.compliance).
 2. **The foot between the pedals.** One foot: it is on the accelerator or on the brake. It
    goes to the brake once the intent asks for more than ``brake_onset`` of it, back to the
    accelerator once the intent asks for any accelerator; the move takes ``pedal_move_s``,
    and meanwhile neither pedal is pressed. So a driver never presses both pedals.
-   (The foot's force on the pedal, its neural lag and the driver's compliance with the felt
-   guidance run at the pedal rate: phantomjam.engine.ego.)
+   (The foot's force on the pedal and its neural lag, phantomjam.driver.foot, and the driver's
+   compliance with the felt guidance, phantomjam.driver.compliance, run at the pedal rate.)
 3. **Supervision** (``automated``, feet off the pedals): the driver monitors the time-to-
    collision gap/(v − v_lead) and takes over when it falls below ``takeover_ttc_s``; the hazard
    is acted on ``supervision_reaction_s`` after it appeared (out of the loop, longer than the
@@ -80,7 +80,7 @@ def human_policy(structure, params, state, noise):
     adapted = (
         accel_intent
         - brake_intent
-        + state.driver.compliance_rad / params.ego_control.controller.accel_pedal.max_angle_rad
+        + state.driver.compliance.adaptation_rad / params.rig.controller.accel_pedal.max_angle_rad
     )
     accel_intent, brake_intent = jnp.clip(adapted, 0.0, 1.0), jnp.clip(-adapted, 0.0, 1.0)
     foot, transit, accel_pedal, brake_pedal = foot_step(

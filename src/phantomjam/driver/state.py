@@ -1,12 +1,27 @@
-"""The virtual driver as a sub-system: its parameters and its state (phantomjam.driver.human
-and the smooth follower_stopper policy)."""
+"""The virtual driver as a sub-system: its parameters and its state — the traffic-rate policies
+(phantomjam.driver.human, the smooth follower_stopper) and the pedal-rate foot
+(phantomjam.driver.foot) and compliance (phantomjam.driver.compliance)."""
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
 from phantomjam.arrays import Array
+from phantomjam.driver.compliance import ComplianceParams, ComplianceState
+from phantomjam.driver.foot import FootParams, FootState
 from phantomjam.traffic.models import CarFollowing
+
+# the pedal-rate layers' parameters and states live with their steps (driver.foot,
+# driver.compliance)
+__all__ = [
+    "ComplianceParams",
+    "ComplianceState",
+    "DriverState",
+    "FollowerStopperParams",
+    "FootParams",
+    "FootState",
+    "HumanParams",
+]
 
 
 class HumanParams(NamedTuple):
@@ -31,11 +46,12 @@ class FollowerStopperParams(NamedTuple):
 
 
 class DriverState(NamedTuple):
-    """The virtual driver's memory, errors and foot."""
+    """The virtual driver's memory, errors, foot between the pedals (traffic rate), and its foot
+    on them and compliance (pedal rate)."""
 
     memory: Array  # (delay_slots, 4) perceived (gap, v, v_lead, a_lead)
     error: Array  # (2,) unit OU processes of the gap and closing-speed errors
     foot: Array  # int32: the pedal the foot is on or moving to (0 accelerator, 1 brake)
     foot_transit_s: Array  # time left of the foot's move between the pedals (0: on it)
-    foot_command_rad: Array  # (2,) the foot's lagged command angle on each pedal
-    compliance_rad: Array  # the driver's adaptation of the intended accelerator angle
+    pressing: FootState  # the foot's lagged command on each pedal (driver.foot)
+    compliance: ComplianceState  # the adaptation δ of the intended accelerator angle

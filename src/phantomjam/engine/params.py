@@ -13,8 +13,14 @@ import numpy as np
 from phantomjam.arrays import Array
 from phantomjam.config import Scenario
 from phantomjam.control.pid import PIDGains
+from phantomjam.control.rig import RigParams
 from phantomjam.control.shared import CONDITIONS, SharedControlParams
-from phantomjam.driver.state import FollowerStopperParams, HumanParams
+from phantomjam.driver.state import (
+    ComplianceParams,
+    FollowerStopperParams,
+    FootParams,
+    HumanParams,
+)
 from phantomjam.pedal.dynamics import PedalParams
 from phantomjam.traffic.models import CarFollowing
 from phantomjam.traffic.ring import TrafficParams
@@ -58,19 +64,11 @@ class Structure:
         return max(m for m in range(1, min(limit, self.records) + 1) if self.records % m == 0)
 
 
-class EgoControlParams(NamedTuple):
-    """The ego's active pedals, controller, the foot at the pedal rate and failure (scalars)."""
+class SessionParams(NamedTuple):
+    """The session's failure and end rule (scalars; phantomjam.engine.tracking)."""
 
-    condition: Array  # int32: 0 manual, 1 haptic, 2 automated (unused when direct)
-    controller: SharedControlParams
-    foot_stiffness_npr: Array
-    foot_damping_nspr: Array
-    neural_lag_s: Array  # 0: none
-    compliance: Array
-    compliance_time_s: Array
-    compliance_memory_s: Array
     failure_time_s: Array  # inf when no failure (or in manual)
-    fed_gap_m: Array
+    fed_gap_m: Array  # the gap the controller senses after the failure [m]
     end_after_control_s: Array
 
 
@@ -86,7 +84,10 @@ class Params(NamedTuple):
     vehicle: VehicleParams
     human: HumanParams
     follower_stopper: FollowerStopperParams
-    ego_control: EgoControlParams
+    rig: RigParams  # the pedal rig: condition, controller and both pedals (control.rig)
+    foot: FootParams  # the virtual driver's foot at the pedal rate (driver.foot)
+    compliance: ComplianceParams  # the virtual driver's compliance (driver.compliance)
+    session: SessionParams
 
 
 def structure_of(scenario: Scenario) -> Structure:
@@ -186,8 +187,8 @@ def params_of(scenario: Scenario) -> Params:
         ),
         error_decay=_f32(math.exp(-scenario.time.dt_s / hu.error_correlation_s)),
     )
+    onset = scenario.failure_time_s
     return Params(
-        ego_control=ego_control_params(scenario),
         dt_s=_f32(scenario.time.dt_s),
         ring_length_m=_f32(scenario.ring.length_m),
         vehicle_length_m=full(scenario.ring.vehicle_length_m),
@@ -197,10 +198,18 @@ def params_of(scenario: Scenario) -> Params:
         vehicle=vehicle_params(scenario),
         human=human,
         follower_stopper=by_name(FollowerStopperParams, scenario.ego.follower_stopper),
+        rig=rig_params(scenario),
+        foot=by_name(FootParams, hu),
+        compliance=by_name(ComplianceParams, hu),
+        session=by_name(
+            SessionParams,
+            scenario.ego.failure,
+            failure_time_s=_f32(np.inf if onset is None else onset),
+        ),
     )
 
 
-def ego_control_params(scenario: Scenario) -> EgoControlParams:
+def rig_params(scenario: Scenario) -> RigParams:
     ego = scenario.ego
     c = ego.controller
 
@@ -219,18 +228,8 @@ def ego_control_params(scenario: Scenario) -> EgoControlParams:
         accel_pedal=by_name(PedalParams, ego.accelerator),
         brake_pedal=by_name(PedalParams, ego.brake),
     )
-    onset = scenario.failure_time_s
-    return by_name(
-        EgoControlParams,
-        ego.human,  # the foot's and the compliance's fields
-        condition=np.asarray(
-            CONDITIONS.index(ego.condition) if ego.condition in CONDITIONS else 0, dtype=np.int32
-        ),
-        controller=controller,
-        failure_time_s=_f32(np.inf if onset is None else onset),
-        fed_gap_m=_f32(ego.failure.fed_gap_m),
-        end_after_control_s=_f32(ego.failure.end_after_control_s),
-    )
+    condition = CONDITIONS.index(ego.condition) if ego.condition in CONDITIONS else 0
+    return RigParams(condition=np.asarray(condition, dtype=np.int32), controller=controller)
 
 
 def vehicle_params(scenario: Scenario) -> VehicleParams:
@@ -268,9 +267,13 @@ def check_same_structure(structures: list[Structure]) -> Structure:
 
 
 __all__ = [
+    "ComplianceParams",
     "FollowerStopperParams",
+    "FootParams",
     "HumanParams",
     "Params",
+    "RigParams",
+    "SessionParams",
     "Structure",
     "TrafficParams",
     "check_same_structure",

@@ -19,8 +19,9 @@ from phantomjam.arrays import Array
 from phantomjam.config import Scenario
 from phantomjam.control.rig import RigState
 from phantomjam.control.shared import ControllerState, controller_init
-from phantomjam.driver.state import DriverState
+from phantomjam.driver.state import ComplianceState, DriverState, FootState
 from phantomjam.engine.params import Structure, vehicle_params
+from phantomjam.signals import PedalAngles
 from phantomjam.traffic.ring import TrafficState
 from phantomjam.vehicle import resistance
 from phantomjam.vehicle.dynamics import CarState
@@ -107,8 +108,7 @@ def car_init(scenario: Scenario) -> CarState:
 
 def rig_init() -> RigState:
     return RigState(
-        pedal_angle_rad=np.zeros(2, dtype=np.float32),
-        pedal_rate_rps=np.zeros(2, dtype=np.float32),
+        loaders=PedalAngles(_f32(0.0), _f32(0.0), _f32(0.0), _f32(0.0)),
         controller=_controller_at_rest(),
         taken_over=np.asarray(False),
     )
@@ -124,8 +124,8 @@ def driver_init(structure: Structure, traffic: TrafficState) -> DriverState:
         error=np.zeros(2, dtype=np.float32),
         foot=np.asarray(0, dtype=np.int32),
         foot_transit_s=_f32(0.0),
-        foot_command_rad=np.zeros(2, dtype=np.float32),
-        compliance_rad=_f32(0.0),
+        pressing=FootState(_f32(0.0), _f32(0.0)),
+        compliance=ComplianceState(_f32(0.0)),
     )
 
 

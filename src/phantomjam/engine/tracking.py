@@ -45,7 +45,7 @@ def track(
             t_new,
             session.control_regained_s,
         )
-        end = jnp.minimum(regained + params.ego_control.end_after_control_s, session.end_s)
+        end = jnp.minimum(regained + params.session.end_after_control_s, session.end_s)
     else:  # no controller, no failure: the session runs to its duration
         regained, end = session.control_regained_s, session.end_s
     takeover = jnp.where(

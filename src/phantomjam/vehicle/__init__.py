@@ -1,8 +1,10 @@
 """The ego car: longitudinal dynamics from two pedal positions."""
 
 from phantomjam.vehicle.dynamics import (
+    CarMotion,
     VehicleParams,
     acceleration,
+    car_substep,
     drive_force_target,
     pedals_for_accel,
     powertrain_step,
@@ -10,8 +12,10 @@ from phantomjam.vehicle.dynamics import (
 )
 
 __all__ = [
+    "CarMotion",
     "VehicleParams",
     "acceleration",
+    "car_substep",
     "drive_force_target",
     "pedals_for_accel",
     "powertrain_step",

@@ -10,6 +10,10 @@ Forces along the road, positive forward, on a point mass m:
 * rolling resistance C_rr·m·g and aerodynamic drag ½ρC_dA v², both only while moving.
 
 No reverse: at standstill a net backward force holds the car (static friction), so it stays.
+
+At the pedal rate the car is one pure step, :func:`car_substep`: the powertrain's lag toward the
+pedal's target force, the acceleration and a ballistic update over the substep h
+(:class:`CarMotion` in, :class:`CarMotion` out).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from phantomjam import kinematics
 from phantomjam.arrays import Array
 
 G_MPS2 = 9.81  # standard gravity [m/s²]
@@ -87,3 +92,22 @@ class CarState(NamedTuple):
     """The ego car's own state beyond its place in the traffic."""
 
     drive_force_n: Array  # powertrain force (lagged)
+
+
+class CarMotion(NamedTuple):
+    """The ego car inside a traffic step, at the pedal rate: the distance driven since the
+    step's start, the speed and the powertrain force."""
+
+    dx_m: Array
+    speed_mps: Array
+    drive_force_n: Array
+
+
+def car_substep(p: VehicleParams, car: CarMotion, accel_pedal, brake_pedal, h) -> CarMotion:
+    """The car over one pedal-rate substep h with these pedal positions (0–1): the powertrain
+    lags toward the pedal's target force, then Treiber's ballistic update of the motion."""
+    v = car.speed_mps
+    force = powertrain_step(p, car.drive_force_n, drive_force_target(p, accel_pedal, v), h)
+    a = acceleration(p, force, brake_pedal, v)
+    ddx, v_new, _ = kinematics.ballistic(v, a, h)
+    return CarMotion(car.dx_m + ddx, v_new, force)

@@ -1,0 +1,63 @@
+"""The virtual driver's compliance with the haptic guidance, at the pedal rate (MODEL.md §6): a
+pure step per substep, :func:`compliance_step`.
+
+The driver's intention is their own plus an adaptation δ (an accelerator angle; the policy adds
+it to the whole pedal intention, so it also shapes when the foot goes to the brake,
+phantomjam.driver.human). A compliant driver lets the force they feel on the accelerator beyond
+what the normal pedal gives at its angle and rate (the guidance) move their intention,
+dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c — c = 0 ignores it, c = 1 follows it until it vanishes (at
+the ideal angle); off the accelerator nothing guides, and δ fades to 0 with the memory time τ_m
+(``compliance_memory_s``). ΔF = 0 in manual, so manual drivers are unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from phantomjam.arrays import Array
+from phantomjam.pedal.dynamics import PedalParams, elastic_force
+
+
+class ComplianceParams(NamedTuple):
+    """The driver's compliance with the guidance (``ego.human``; scalars)."""
+
+    compliance: Array  # c ∈ [0, 1]
+    compliance_time_s: Array  # τ_c
+    compliance_memory_s: Array  # τ_m
+
+
+class ComplianceState(NamedTuple):
+    """The driver's adaptation δ of the intended accelerator angle [rad]."""
+
+    adaptation_rad: Array
+
+
+def guidance_felt(accel: PedalParams, felt_n, angle_rad, rate_rps):
+    """ΔF: the force felt on the accelerator beyond the normal pedal's F0 + K·θ + b·θ̇ [N]."""
+    return felt_n - (elastic_force(accel, angle_rad) + accel.damping_nspr * rate_rps)
+
+
+def compliance_step(
+    p: ComplianceParams,
+    accel: PedalParams,
+    state: ComplianceState,
+    on_accel,
+    felt_n,
+    angle_rad,
+    rate_rps,
+    h,
+) -> ComplianceState:
+    """δ after a substep h, given the force the accelerator's loader rendered at the substep's
+    start (``felt_n``) at its angle and rate then, and whether the foot is on it."""
+    delta = state.adaptation_rad
+    per_newton = p.compliance / jnp.maximum(accel.stiffness_npr, 1e-6)
+    change = jnp.where(
+        on_accel,
+        h / p.compliance_time_s
+        * (per_newton * guidance_felt(accel, felt_n, angle_rad, rate_rps)
+           + (1.0 - p.compliance) * delta),
+        h / p.compliance_memory_s * delta,
+    )  # fmt: skip
+    return ComplianceState(jnp.clip(delta - change, -accel.max_angle_rad, accel.max_angle_rad))
