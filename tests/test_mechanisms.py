@@ -18,7 +18,7 @@ from phantomjam.study import load_study_config
 from phantomjam.study.config import Distribution
 from phantomjam.study.protocol import participant, plan
 
-PEDAL = params_of(load_scenario()).ego_control.controller.accel_pedal  # F0 10 N, K 100 N/rad
+PEDAL = params_of(load_scenario()).rig.controller.accel_pedal  # F0 10 N, K 100 N/rad
 
 
 def _felt(guidance, angle, weber=0.0, jnd=0.0):

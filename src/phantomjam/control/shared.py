@@ -125,6 +125,17 @@ def haptic_stiffness(p: SharedControlParams, angle, ideal_angle):
     return p.accel_pedal.stiffness_npr + k_h * (angle - ideal_angle)
 
 
+def guides_accelerator(p: SharedControlParams):
+    """Whether the haptic accelerator guides at all (any haptic gain > 0): with none it is the
+    manual pedal."""
+    return (
+        (p.haptic_release_npr2 > 0.0)
+        | (p.haptic_press_npr2 > 0.0)
+        | (p.haptic_force_release_npr > 0.0)
+        | (p.haptic_force_press_npr > 0.0)
+    )
+
+
 def guide(
     p: SharedControlParams,
     state: ControllerState,

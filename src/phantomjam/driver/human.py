@@ -10,15 +10,15 @@
    anticipation). The intended acceleration goes through the driver's model of
    the car (:func:`phantomjam.vehicle.pedals_for_accel`, steady state) to intended pedal
    positions, shifted by what a compliant driver has learnt from the haptic guidance
-   (``DriverState.compliance_rad``, phantomjam.engine.ego) — or, for a driver who reads the
+   (``DriverState.compliance``, phantomjam.driver.compliance) — or, for a driver who reads the
    guidance as coasting (``release_coasts``), the accelerator alone, down to 0 at most
    (:func:`adapt_intent`).
 2. **The foot between the pedals.** One foot: it is on the accelerator or on the brake. It
    goes to the brake once the intent asks for more than ``brake_onset`` of it, back to the
    accelerator once the intent asks for any accelerator; the move takes ``pedal_move_s``,
    and meanwhile neither pedal is pressed. So a driver never presses both pedals.
-   (The foot's force on the pedal, its neural lag and the driver's compliance with the felt
-   guidance run at the pedal rate: phantomjam.engine.ego.)
+   (The foot's force on the pedal and its neural lag, phantomjam.driver.foot, and the driver's
+   compliance with the felt guidance, phantomjam.driver.compliance, run at the pedal rate.)
 3. **Supervision** (``automated``, feet off the pedals): the driver monitors the time-to-
    collision gap/(v − v_lead) and takes over when it falls below ``takeover_ttc_s``; the hazard
    is acted on ``supervision_reaction_s`` after it appeared (out of the loop, longer than the
@@ -93,10 +93,12 @@ def human_policy(structure, params, state, noise):
     wish = accel(structure.human_model, gap, v, vl, al, hp.car_following)
     wish = jnp.maximum(wish, -params.vehicle.max_brake_decel_mps2)
     accel_intent, brake_intent = pedals_for_accel(params.vehicle, wish, state.traffic.speed_mps[0])
-    # what the driver learnt from the guidance (phantomjam.engine.ego), in pedal fractions:
-    # added to the whole pedal intention, or (release_coasts) to the accelerator only, down to
-    # 0 at most — the brake then stays the driver's own
-    learnt = state.driver.compliance_rad / params.ego_control.controller.accel_pedal.max_angle_rad
+    # what the driver learnt from the guidance (phantomjam.driver.compliance), in pedal
+    # fractions: added to the whole pedal intention, or (release_coasts) to the accelerator
+    # only, down to 0 at most — the brake then stays the driver's own
+    learnt = (
+        state.driver.compliance.adaptation_rad / params.rig.controller.accel_pedal.max_angle_rad
+    )
     accel_intent, brake_intent = adapt_intent(accel_intent, brake_intent, learnt, hp.release_coasts)
     foot, transit, accel_pedal, brake_pedal = foot_step(
         hp, state.driver.foot, state.driver.foot_transit_s, accel_intent, brake_intent, params.dt_s
