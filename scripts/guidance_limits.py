@@ -4,7 +4,8 @@
     python scripts/guidance_limits.py --lag 0.05 0.1 0.2 0.4
 
 Without ``--lag``: the default study's participants made fully compliant and fully relaxed
-(compliance 1, foot stiffness and damping 0, plus any ``--set`` overrides of their scenario),
+(compliance 1, foot stiffness and damping 0, no perceptual threshold, no coasting, no force
+task, plus any ``--set`` overrides of their scenario),
 each in manual, haptic and automated. With ``--lag``: a *perfect* follower of the guidance with
 a first-order lag τ — the automated pedals made overdamped, b_a = τ·(K + K_a), so that both
 pedals reach their ideal angles with time constant τ — beside the same participants in manual.
@@ -25,10 +26,13 @@ from phantomjam.study.config import load_study_config
 from phantomjam.study.metrics import SessionData, session_metrics
 from phantomjam.study.protocol import plan
 
-RELAXED = {
+RELAXED = {  # every guidance force felt, read without the grounded mechanisms
     "ego.human.compliance": 1.0,
     "ego.human.foot_stiffness_npr": 0.0,
     "ego.human.foot_damping_nspr": 0.0,
+    "ego.human.stiffness_weber": 0.0,
+    "ego.human.release_coasts": False,
+    "ego.human.haptic_force_task": False,
 }
 COLUMNS = {
     "ego_speed_sd_mps": "ego speed SD",

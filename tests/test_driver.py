@@ -124,8 +124,12 @@ def guidance_runs():
     Returns ({group: [(session, recording)]}, config)."""
     cfg = load_study_config(participants=4, allow_unbalanced=True)
     sessions = plan(cfg)
+    # fully compliant and relaxed, every guidance force felt and read as the model reads it
+    # without the grounded mechanisms (no threshold, no coasting, no force task)
     relax = {"ego.human.compliance": 1.0, "ego.human.foot_stiffness_npr": 0.0,
-             "ego.human.foot_damping_nspr": 0.0, "time.duration_s": 200.0}  # fmt: skip
+             "ego.human.foot_damping_nspr": 0.0, "ego.human.stiffness_weber": 0.0,
+             "ego.human.release_coasts": False, "ego.human.haptic_force_task": False,
+             "time.duration_s": 200.0}  # fmt: skip
     lag = {"ego.controller.automation_damping_nspr": 0.2 * 5100.0}
     groups = {
         "relaxed": [(s, with_updates(s.scenario, **relax)) for s in sessions

@@ -52,6 +52,14 @@ class Distribution(_Section):
     groups: tuple[tuple[float, float, float], ...] | None = Field(
         None, min_length=1, description="[share, low, high] per group; shares sum to 1."
     )
+    stream: int = Field(
+        0,
+        ge=0,
+        le=1000,
+        description="0: drawn from the participant's main stream, the keys in sorted order;"
+        " k > 0: from a stream of its own, SeedSequence([seed, participant, 1 + k]), so that"
+        " adding the entry leaves every other participant draw as it was.",
+    )
     source: str = Field("", description="Where the distribution comes from.")
 
     @model_validator(mode="after")
@@ -157,12 +165,14 @@ DEFAULT_POPULATION: dict[str, Distribution] = {
         "ankle damping ≈ 0.5–2 N·m·s/rad at the pedal arm (Abbink et al. 2011)", low=2.0, high=10.0
     ),
     # the guidance felt and followed (docs/validation.md, "Grounded driver mechanisms"; the
-    # default chosen from the sources before it was measured)
+    # default chosen from the sources before it was measured). The new entries draw from
+    # streams of their own, so every other parameter of a participant is drawn as before them.
     "ego.human.stiffness_weber": _dist(
         "stiffness Weber fraction ≈ 0.15 (Bergmann Tiest & Kappers 2009) to 0.23 (Tan et al."
         " 1995; Jones & Hunter 1990): the published range, per participant",
         low=0.15,
         high=0.23,
+        stream=1,
     ),
     "ego.human.release_coasts": _dist(
         "the seed's guidance is on the accelerator only and says nothing about braking: the"
@@ -182,6 +192,7 @@ DEFAULT_POPULATION: dict[str, Distribution] = {
         " (Mulder 2007's hypothesis, per attitude group: a choice)",
         dist="groups",
         groups=((0.5, 0.0, 0.0), (0.5, 1.0, 1.0)),
+        stream=2,
     ),
     "ego.human.compliance_time_s": _dist(
         "a choice: adaptation to the felt force within about half a second", dist="fixed", value=0.5

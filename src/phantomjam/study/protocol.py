@@ -8,7 +8,10 @@
   orders have one participant more.
 * **Participants**: each draws its parameters from the population with its own random stream,
   ``SeedSequence([seed, i])``, so participant i is the same person whatever N is, and keeps
-  them in all its conditions (the design is paired).
+  them in all its conditions (the design is paired). An entry with ``stream = k > 0`` draws
+  from ``SeedSequence([seed, i, 1 + k])`` instead, and all ``groups`` entries share one group
+  draw from ``SeedSequence([seed, i, 1])``: adding such entries leaves the other draws as
+  they were.
 * **Sessions**: the traffic's seed is the participant's too, the same in its three conditions
   (common random numbers: a paired comparison then sees the condition, not a different
   traffic draw). Manual sessions last ``session.duration_s``; haptic and automated ones fail at
@@ -74,7 +77,18 @@ def participant(cfg: StudyConfig, number: int) -> Participant:
     # one group draw per participant for all 'groups' entries, from a stream of its own (so
     # the other draws are those of a population without groups)
     group_u = float(np.random.default_rng(np.random.SeedSequence([cfg.seed, number, 1])).random())
-    params = {key: cfg.population[key].draw(rng, group_u) for key in sorted(cfg.population)}
+
+    def stream(k: int):
+        return (
+            rng
+            if k == 0
+            else np.random.default_rng(np.random.SeedSequence([cfg.seed, number, 1 + k]))
+        )
+
+    params = {
+        key: cfg.population[key].draw(stream(cfg.population[key].stream), group_u)
+        for key in sorted(cfg.population)
+    }
     seed = int(ss.generate_state(1)[0] % 2**31)
     return Participant(number, all_orders[(number - 1) % len(all_orders)], params, seed)
 
