@@ -182,3 +182,22 @@ def test_the_force_task_foot_lets_the_release_stiffness_lift_the_pedal():
         return float(e[keep].mean())
 
     assert release_error(yielding) < 0.9 * release_error(stiff)
+
+
+def test_an_entry_on_its_own_stream_leaves_the_other_draws_as_they_were():
+    """The mechanisms' entries draw from streams of their own (Distribution.stream): changing
+    one changes no other parameter of any participant; on the main stream it would."""
+    base = load_study_config()
+
+    def with_weber(stream):
+        entry = f"{{dist='uniform',low=0.3,high=0.4,stream={stream}}}"
+        return load_study_config(overrides=[f"population.'ego.human.stiffness_weber'={entry}"])
+
+    key = "ego.human.stiffness_weber"
+    for cfg, same in ((with_weber(1), True), (with_weber(0), False)):
+        others_equal = []
+        for i in range(1, 7):
+            a, b = participant(base, i).parameters, participant(cfg, i).parameters
+            assert 0.3 <= b[key] <= 0.4
+            others_equal.append(all(a[k] == b[k] for k in a if k != key))
+        assert all(others_equal) if same else not all(others_equal)
