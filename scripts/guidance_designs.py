@@ -19,7 +19,9 @@ Beside them: the same participants in manual. Per cell the means over participan
 speed SD and mean speed SD of all cars [m/s], jam lifetime [s] (the seed's: last standstill),
 braking instances, and two comfort measures — the RMS guidance force on the accelerator while
 pressed, F − (F0 + K·θ) [N], and the RMS jerk of the ego [m/s³] (from its speed at the 0.1 s
-step) — all from 75 s (the seed's cut) to the failure at 480 s.
+step) — all from 75 s (the seed's cut) to the failure at 480 s; then the minimal gap after the
+failure and the collisions (the session as the study runs it). For "automated" the guidance
+force is the automation's force on the pedal (no foot on it).
 """
 
 from __future__ import annotations
@@ -97,6 +99,8 @@ COLUMNS = {
     "braking_instances": "braking",
     "guidance_force_rms_n": "guidance force RMS [N]",
     "jerk_rms_mps3": "jerk RMS [m/s³]",
+    "min_gap_after_failure_m": "min gap after failure [m]",
+    "collision": "collisions",
 }
 
 
@@ -142,8 +146,11 @@ def main() -> None:
         cells.setdefault((design, driver), []).append({**m, **comfort(r)})
 
     def fmt(ms, k):
+        if k == "collision":
+            x = [m[k] for m in ms]
+            return "—" if all(math.isnan(v) for v in x) else f"{int(np.nansum(x))}/{len(x)}"
         x = float(np.mean([m[k] for m in ms]))
-        return f"{x:.2f}" if abs(x) < 100 else f"{x:.0f}" if not math.isnan(x) else "—"
+        return "—" if math.isnan(x) else f"{x:.2f}" if abs(x) < 100 else f"{x:.0f}"
 
     head = ["design", "driver", *COLUMNS.values()]
     print(f"{args.participants} participants of the default study (population seed {cfg.seed}),"

@@ -9,8 +9,8 @@ the grounded mechanisms").
 from those folders' findings.csv, the seed's findings beside each variant's, the metric means,
 and the unsolved and collision counts.
 
-Variants (each changes only population entries, so the participants' other parameters are the
-same draws — a ``U(0, 0)`` or a one-value group still takes its draw from the stream):
+Variants (each changes only population entries, each on the stream of the default's entry, so
+the participants' other parameters are the same draws):
 
 * ``default``: the default population (the four mechanisms, chosen before measuring);
 * ``none``: all four off — the participant model before the mechanisms (compliance U(0, 1));
@@ -34,13 +34,17 @@ def _entry(key: str, **fields) -> list[str]:
     return [f"population.'{key}'.{k}={v}" for k, v in fields.items()]
 
 
-NO_THRESHOLD = _entry("ego.human.stiffness_weber", dist='"uniform"', low=0.0, high=0.0)
+# an entry given here replaces the default's whole entry: keep its stream
+NO_THRESHOLD = _entry("ego.human.stiffness_weber", dist='"uniform"', low=0.0, high=0.0, stream=1)
 NO_COAST = _entry("ego.human.release_coasts", dist='"fixed"', value=0.0)
 UNIFORM_COMPLIANCE = _entry(
     "ego.human.compliance", dist='"groups"', groups="[[0.5, 0.0, 1.0], [0.5, 0.0, 1.0]]"
 )
 NO_FORCE_TASK = _entry(
-    "ego.human.haptic_force_task", dist='"groups"', groups="[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]"
+    "ego.human.haptic_force_task",
+    dist='"groups"',
+    groups="[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]",
+    stream=2,
 )
 VARIANTS: dict[str, list[str]] = {
     "default": [],
