@@ -38,7 +38,7 @@ def test_approaching_a_stopped_car_stops_at_about_s0(model):
     it. In continuous time the IDM family creeps up to s0 from above; with the ballistic update
     at dt = 0.1 s the last step's exact stop lands about 0.1 m short of it (IDM 1.89 m, ACC
     1.87 m here)."""
-    p = CarFollowing(v0=7.0, T=1.0, a=1.4, b=1.5, s0=2.0, delta=4.0, coolness=0.99)
+    p = CarFollowing(7.0, 1.0, 1.4, 1.5, 2.0, 4.0, 0.99)  # v0, T, a, b, s0, δ, coolness
     gap, v = jnp.float32(60.0), jnp.float32(7.0)
     min_gap = float(gap)
     for _ in range(1200):

@@ -95,7 +95,7 @@ def test_acc_with_zero_coolness_is_iidm():
 
 
 def test_accel_dispatch_and_unknown_model():
-    cf = CarFollowing(**P, coolness=0.99)
+    cf = CarFollowing(*(P[k] for k in ("v0", "T", "a", "b", "s0", "delta")), coolness=0.99)
     assert close(accel("idm", 20.0, 10.0, 8.0, 0.0, cf), -0.595534)
     assert close(accel("iidm", 20.0, 10.0, 8.0, 0.0, cf), -0.583189)
     assert close(accel("acc", 20.0, 10.0, 8.0, 0.5, cf), -0.464202)

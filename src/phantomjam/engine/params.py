@@ -52,6 +52,13 @@ class Structure:
         """The pedal positions come in from outside at the pedal rate (no driver policy)."""
         return self.pedal_source != "virtual"
 
+    def per_step(self) -> Structure:
+        """This structure less what only a whole session's scan needs — its length, recording
+        stride and whether it records the pedals: the compile key of a program that runs one
+        traffic step at a time (the live tick), shared by sessions of every length. (The
+        session's end is state, ``SessionState.end_s``; no step reads these three.)"""
+        return dataclasses.replace(self, steps=0, steps_per_record=1, record_pedals=False)
+
     @property
     def records(self) -> int:
         return self.steps // self.steps_per_record
@@ -65,11 +72,13 @@ class Structure:
 
 
 class SessionParams(NamedTuple):
-    """The session's failure and end rule (scalars; phantomjam.engine.tracking)."""
+    """The session's failure, end rule and standstill threshold (scalars;
+    phantomjam.engine.tracking)."""
 
     failure_time_s: Array  # inf when no failure (or in manual)
     fed_gap_m: Array  # the gap the controller senses after the failure [m]
     end_after_control_s: Array
+    standstill_mps: Array  # metrics.standstill_mps: below it a car stands (the jam's lifetime)
 
 
 class Params(NamedTuple):
@@ -79,7 +88,6 @@ class Params(NamedTuple):
     ring_length_m: Array
     vehicle_length_m: Array  # (N,)
     speed_limit_mps: Array
-    standstill_mps: Array
     traffic: TrafficParams
     vehicle: VehicleParams
     human: HumanParams
@@ -122,16 +130,18 @@ def _f32(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float32)
 
 
-def by_name(cls, section, **derived):
+def by_name(cls, section, *, shape: tuple[int, ...] = (), **derived):
     """``cls`` (a parameter NamedTuple) with every field not in ``derived`` taken from the config
-    ``section``'s field of the same name, as float32: each parameter's config field is its only
-    declaration (its unit, bounds and source are in phantomjam.config)."""
+    ``section``'s field of the same name, as float32 (of ``shape``: one value per vehicle, say,
+    each the same): each parameter's config field is its only declaration (its unit, bounds and
+    source are in phantomjam.config)."""
     values = {}
     for name in cls._fields:
         if name in derived:
             values[name] = derived[name]
         elif hasattr(section, name):
-            values[name] = _f32(getattr(section, name))
+            value = _f32(getattr(section, name))
+            values[name] = np.broadcast_to(value, shape + value.shape).copy() if shape else value
         else:
             raise TypeError(f"{cls.__name__}.{name}: no field {name} in {type(section).__name__}")
     return cls(**values)
@@ -148,22 +158,20 @@ def params_of(scenario: Scenario) -> Params:
     f32 = np.float32
     decay = math.exp(-scenario.time.dt_s / tr.noise_correlation_s)
 
-    def full(x):
-        return np.full(n, x, dtype=f32)
-
-    traffic = TrafficParams(
-        car_following=CarFollowing(
-            v0=(scenario.desired_speed_mps * spread[0]).astype(f32),
-            T=(tr.time_headway_s * spread[1]).astype(f32),
-            a=(tr.max_accel_mps2 * spread[2]).astype(f32),
-            b=full(tr.comfort_decel_mps2),
-            s0=full(tr.min_gap_m),
-            delta=full(tr.delta),
-            coolness=full(tr.coolness),
+    traffic = by_name(
+        TrafficParams,
+        tr,
+        shape=(n,),
+        car_following=by_name(
+            CarFollowing,
+            tr,
+            shape=(n,),
+            desired_speed_mps=(scenario.desired_speed_mps * spread[0]).astype(f32),
+            time_headway_s=(tr.time_headway_s * spread[1]).astype(f32),
+            max_accel_mps2=(tr.max_accel_mps2 * spread[2]).astype(f32),
         ),
-        max_decel=full(tr.max_decel_mps2),
-        noise_decay=full(decay),
-        noise_innovation_mps2=full(tr.noise_std_mps2 * math.sqrt(1.0 - decay**2)),
+        noise_decay=np.full(n, decay, dtype=f32),
+        noise_innovation_mps2=np.full(n, tr.noise_std_mps2 * math.sqrt(1.0 - decay**2), dtype=f32),
     )
     hu = scenario.ego.human
     human = by_name(
@@ -171,14 +179,12 @@ def params_of(scenario: Scenario) -> Params:
         hu,
         reaction_steps=np.asarray(reaction_steps(scenario), dtype=np.int32),
         # the traffic's intent without the spread, unless the driver's own T or a is set
-        car_following=CarFollowing(
-            v0=_f32(scenario.desired_speed_mps),
-            T=_f32(hu.time_headway_s or tr.time_headway_s),
-            a=_f32(hu.max_accel_mps2 or tr.max_accel_mps2),
-            b=_f32(tr.comfort_decel_mps2),
-            s0=_f32(tr.min_gap_m),
-            delta=_f32(tr.delta),
-            coolness=_f32(tr.coolness),
+        car_following=by_name(
+            CarFollowing,
+            tr,
+            desired_speed_mps=_f32(scenario.desired_speed_mps),
+            time_headway_s=_f32(hu.time_headway_s or tr.time_headway_s),
+            max_accel_mps2=_f32(hu.max_accel_mps2 or tr.max_accel_mps2),
         ),
         supervision_steps=np.asarray(supervision_steps(scenario), dtype=np.int32),
         takeover_ttc_s=_f32(hu.takeover_ttc_s or 0.0),
@@ -191,9 +197,8 @@ def params_of(scenario: Scenario) -> Params:
     return Params(
         dt_s=_f32(scenario.time.dt_s),
         ring_length_m=_f32(scenario.ring.length_m),
-        vehicle_length_m=full(scenario.ring.vehicle_length_m),
+        vehicle_length_m=np.full(n, scenario.ring.vehicle_length_m, dtype=f32),
         speed_limit_mps=_f32(scenario.ring.speed_limit_mps),
-        standstill_mps=_f32(scenario.metrics.standstill_mps),
         traffic=traffic,
         vehicle=vehicle_params(scenario),
         human=human,
@@ -205,6 +210,7 @@ def params_of(scenario: Scenario) -> Params:
             SessionParams,
             scenario.ego.failure,
             failure_time_s=_f32(np.inf if onset is None else onset),
+            standstill_mps=_f32(scenario.metrics.standstill_mps),
         ),
     )
 

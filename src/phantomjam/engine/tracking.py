@@ -55,7 +55,7 @@ def track(
     first_collision = jnp.where(
         jnp.isinf(session.first_collision_s) & hit.any(), t_new, session.first_collision_s
     )
-    standing = (traffic.speed_mps < params.standstill_mps).any() & running
+    standing = (traffic.speed_mps < params.session.standstill_mps).any() & running
     return SessionState(
         control_regained_s=regained,
         takeover_s=takeover,

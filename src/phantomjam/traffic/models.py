@@ -86,25 +86,29 @@ def acc(s, v, vl, al, v0, T, a, b, s0, delta, c):
 
 
 class CarFollowing(NamedTuple):
-    """Parameters of the IDM family (arrays or floats; per car or per driver)."""
+    """Parameters of the IDM family (arrays or floats; per car or per driver), named as their
+    config fields (``traffic``; phantomjam.engine.params.by_name)."""
 
-    v0: Any  # desired speed [m/s]
-    T: Any  # time headway [s]
-    a: Any  # maximum acceleration [m/s²]
-    b: Any  # comfortable deceleration [m/s²]
-    s0: Any  # minimum gap [m]
-    delta: Any  # free-road exponent [-]
+    desired_speed_mps: Any  # v0
+    time_headway_s: Any  # T
+    max_accel_mps2: Any  # a
+    comfort_decel_mps2: Any  # b
+    min_gap_m: Any  # s0
+    delta: Any  # free-road exponent δ [-]
     coolness: Any  # ACC coolness c [-] (unused by IDM and IIDM)
 
 
 def accel(model: str, s, v, vl, al, p: CarFollowing):
     """Acceleration of the named model (``model`` is static: 'idm', 'iidm' or 'acc')."""
+    v0, T, a, b, s0 = (
+        p.desired_speed_mps, p.time_headway_s, p.max_accel_mps2, p.comfort_decel_mps2, p.min_gap_m
+    )  # fmt: skip
     if model == "idm":
-        return idm(s, v, vl, p.v0, p.T, p.a, p.b, p.s0, p.delta)
+        return idm(s, v, vl, v0, T, a, b, s0, p.delta)
     if model == "iidm":
-        return iidm(s, v, vl, p.v0, p.T, p.a, p.b, p.s0, p.delta)
+        return iidm(s, v, vl, v0, T, a, b, s0, p.delta)
     if model == "acc":
-        return acc(s, v, vl, al, p.v0, p.T, p.a, p.b, p.s0, p.delta, p.coolness)
+        return acc(s, v, vl, al, v0, T, a, b, s0, p.delta, p.coolness)
     raise ValueError(f"traffic model {model!r} unknown (allowed: {', '.join(MODELS)})")
 
 

@@ -16,7 +16,7 @@ class TrafficParams(NamedTuple):
     """The traffic cars, one entry per vehicle (the ego's entry is unused)."""
 
     car_following: CarFollowing
-    max_decel: Array
+    max_decel_mps2: Array
     # Ornstein–Uhlenbeck acceleration noise, exact over one step dt (Gillespie 1996):
     # n ← decay·n + innovation·ξ, decay = exp(−dt/τ), innovation = σ·√(1 − decay²).
     noise_decay: Array
@@ -43,4 +43,4 @@ def traffic_accel(model: str, p: TrafficParams, traffic: TrafficState, xi):
     a_model = accel(model, traffic.gap_m, v, vl, al, p.car_following)
     # Ornstein–Uhlenbeck noise, exact update (stationary std σ, correlation time τ).
     noise = p.noise_decay * traffic.noise_mps2 + p.noise_innovation_mps2 * xi
-    return jnp.maximum(a_model + noise, -p.max_decel), noise
+    return jnp.maximum(a_model + noise, -p.max_decel_mps2), noise
