@@ -130,8 +130,8 @@ def test_a_live_measured_session_replays_the_pedals_tick_by_tick(automated):
 
 
 def test_the_tick_compiles_once_per_structure():
-    """A reset with another seed, and a second session of the same structure, reuse the
-    compiled tick."""
+    """A reset with another seed, and a second session of the same structure or of another
+    length, reuse the compiled tick."""
     sc = load_scenario(overrides=["ego.pedal_source='direct'", "time.duration_s=2"])
     live = LiveSession(sc)
     for seed in (1, 2):
@@ -140,6 +140,14 @@ def test_the_tick_compiles_once_per_structure():
             frame = live.tick(0.3, 0.0)
     other = LiveSession(with_updates(sc, seed=7))
     assert other._tick_fn is live._tick_fn and live._tick_fn._cache_size() == 1
+    # a session of another length too: the tick does not depend on it (the end is state)
+    longer = LiveSession(with_updates(sc, **{"time.duration_s": 3.0}))
+    assert longer._tick_fn is live._tick_fn and live._tick_fn._cache_size() == 1
+    end = longer.reset()
+    while not end.done:
+        end = longer.tick(0.3, 0.0)
+    assert longer.ticks == 30 and end.time_s == pytest.approx(3.0)
+    assert len(longer.recording().time_s) == 30
     # the direct car: one position held, pedals recorded as given, no controller
     assert frame.accel_pedal == pytest.approx(0.3) and np.isnan(frame.v_cmd_mps)
     assert live.ticks == 20 and frame.time_s == pytest.approx(2.0)

@@ -15,7 +15,8 @@ compare). A tick runs exactly the engine's pure step (phantomjam.engine.step), w
 of step k drawn from the run's key as in the scanned session, so a LiveSession fed the inputs
 of a simulated session reproduces it.
 
-The tick is compiled once per structure (shapes and model choices) and kept: parameters and
+The tick is compiled once per structure (shapes and model choices; not the session's length,
+``Structure.per_step``) and kept: parameters and
 state live on the device as a few packed buffers (phantomjam.engine.packed), the state's
 donated and replaced each tick, so nothing recompiles between ticks or sessions (a reset with
 another seed included) and a call passes eight arrays.
@@ -251,8 +252,9 @@ class LiveSession:
         state = self._initial = initial_state(sc, self.structure)
         tree = (params, np.asarray(_driver_key(state.key)))
         self._params_packing, self._state_packing = Packing.of(tree), Packing.of(state)
+        # keyed by the structure of one step: sessions of any length share the program
         self._tick_fn, observe = _compiled(
-            self.structure, self._params_packing, self._state_packing
+            self.structure.per_step(), self._params_packing, self._state_packing
         )
         self._params = jax.device_put(self._params_packing.pack(tree))
         self._state = jax.device_put(self._state_packing.pack(state))
