@@ -145,9 +145,9 @@ def study(
     if preset == "help":
         _list_presets()
         return
-    _configure_host()
     from phantomjam.study import load_study_config, run_study
     from phantomjam.study.protocol import is_balanced, order_description
+    from phantomjam.study.runner import analysis_process
 
     with _bad_input():
         cfg = load_study_config(
@@ -160,8 +160,10 @@ def study(
         )
     if not is_balanced(cfg):
         typer.echo(f"warning: {order_description(cfg)} (order effects not balanced)", err=True)
-    with _bad_input():
-        run_study(cfg, out, progress=progress, echo=typer.echo, resume=resume)
+    # the analysis stack loads in a second process while this one starts JAX and simulates
+    with analysis_process() as analyser, _bad_input():
+        _configure_host()
+        run_study(cfg, out, progress=progress, echo=typer.echo, resume=resume, analyser=analyser)
     # the whole command: interpreter, imports, compilation, sessions, analysis and report
     typer.echo(f"study done in {time.perf_counter() - PROCESS_START:.1f} s")
 

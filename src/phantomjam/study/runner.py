@@ -22,7 +22,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-from collections.abc import Callable
+import multiprocessing
+import os
+import signal
+import sys
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -69,12 +75,14 @@ def run_study(
     progress: bool = True,
     echo: Callable = print,
     resume: bool = False,
+    analyser: AnalysisProcess | None = None,
 ) -> StudyResult:
     """Simulate every session (batched engine calls of one compiled program), write the runs
     and the protocol, analyse them, and swap the finished study in as ``out_dir``.
 
     ``out_dir`` must be new, empty or a study (replaced only once the new one is complete).
-    ``resume``: keep the finished runs of a killed or failed study of the same config."""
+    ``resume``: keep the finished runs of a killed or failed study of the same config.
+    ``analyser``: analyse in that process (:func:`analysis_process`) rather than in this one."""
     from phantomjam.simulation import simulate_batch
 
     plans = protocol.plan(cfg)
@@ -101,11 +109,9 @@ def run_study(
         _write_csv(protocol.session_table(plans), staging.path / folder.SESSIONS_CSV)
         if answers is not None:
             folder.store_answers(cfg, staging.path, answers)
-        study = folder.open_study(staging.path)
-        result = _analyse(study)
-    out = Path(out_dir)
-    result = dataclasses.replace(result, directory=out, report=out / result.report.name)
-    echo(_summary(result))
+        analysed = analyser.analyse if analyser is not None else _analyse_folder
+        result, summary = analysed(staging.path, Path(out_dir))
+    echo(summary)
     return result
 
 
@@ -203,6 +209,76 @@ def _analyse(study: folder.StudyFolder) -> StudyResult:
     result = StudyResult(d, cfg, sessions, cut, table, s, f, scores, d / "report.html")
     report.write_report(result, data, example)
     return result
+
+
+class AnalysisProcess:
+    """A second process that imports the analysis stack (SciPy, statsmodels, matplotlib: ≈ 5 s
+    of one core) while this one imports JAX and simulates, then analyses the finished study in
+    its folder. The engine's single-threaded phases (JAX's import, compilation, the writes)
+    leave a core free, so on a 2-core machine the two overlap (docs/performance.md)."""
+
+    def __init__(self, pool: ProcessPoolExecutor) -> None:
+        self._pool = pool
+        self._ready = pool.submit(_import_analysis)
+
+    @property
+    def pid(self) -> int:
+        """The second process's id."""
+        return self._ready.result()
+
+    def ready(self) -> None:
+        """Wait until the second process has imported the analysis stack."""
+        self._ready.result()
+
+    def analyse(self, directory: Path, shown_as: Path) -> tuple[StudyResult, str]:
+        """:func:`_analyse_folder` in the second process; in this one if that process died
+        (the result is the same, only later)."""
+        try:
+            self._ready.result()
+            return self._pool.submit(_analyse_folder, directory, shown_as).result()
+        except BrokenProcessPool:
+            return _analyse_folder(directory, shown_as)
+
+
+@contextlib.contextmanager
+def analysis_process() -> Iterator[AnalysisProcess | None]:
+    """An :class:`AnalysisProcess` for :func:`run_study`, or None where processes cannot be
+    forked (not Linux) or JAX has already started (a process forked after it is unsafe): call
+    it first, before anything imports JAX. The process ends with the block, or with this one."""
+    if not sys.platform.startswith("linux") or "jax" in sys.modules:
+        yield None
+        return
+    context = multiprocessing.get_context("fork")
+    pool = ProcessPoolExecutor(1, mp_context=context, initializer=_die_with_parent)
+    try:
+        yield AnalysisProcess(pool)
+    finally:
+        pool.shutdown(cancel_futures=True)
+
+
+def _die_with_parent() -> None:
+    """The analysis process ends when the study's does (a study killed with SIGKILL leaves no
+    process behind): Linux's PR_SET_PDEATHSIG."""
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() == 1:  # the parent died before the call
+        os._exit(1)
+
+
+def _import_analysis() -> int:
+    from phantomjam.study import findings, metrics, report, stats  # noqa: F401
+
+    return os.getpid()
+
+
+def _analyse_folder(directory: Path, shown_as: Path) -> tuple[StudyResult, str]:
+    """The analysis of the study folder ``directory`` (a staged study), as the study that
+    will be ``shown_as`` once swapped in, and its terminal summary."""
+    result = _analyse(folder.open_study(directory))
+    result = dataclasses.replace(result, directory=shown_as, report=shown_as / result.report.name)
+    return result, _summary(result)
 
 
 def _summary(result: StudyResult) -> str:
