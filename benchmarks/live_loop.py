@@ -45,7 +45,7 @@ def _serve(out: Path, args: list[str]) -> tuple[subprocess.Popen, str]:
 
 BARE_LOOP = """
 import json, sys
-from phantomjam.drive.clock import Clock, lateness_summary
+from phantomjam.clock import Clock, lateness_summary
 n = int(sys.argv[1])
 count = [0]
 def tick(late):

@@ -13,9 +13,9 @@ import pytest
 from starlette.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
+from phantomjam.clock import Clock, lateness_summary
 from phantomjam.config import ConfigError, Scenario
 from phantomjam.drive import flow, messages
-from phantomjam.drive.clock import Clock, lateness_summary
 from phantomjam.drive.haptics import trigger_zones
 from phantomjam.drive.server import COOKIE, DriveServer
 from phantomjam.drive.session import ParticipantSession
@@ -76,13 +76,13 @@ def test_clock_ticks_until_done_and_counts_overruns():
     def on_tick(late):
         calls.append(late)
         if len(calls) == 2:
-            time.sleep(0.035)  # more than a period late: the schedule re-anchors
+            time.sleep(0.035)  # the next two deadlines pass: skipped, not run back to back
         return len(calls) == 5
 
     clock = Clock(0.01, on_tick)
     clock.run()
     assert len(calls) == 5 and len(clock.lateness_s) == 5
-    assert clock.overruns == 1 and clock.error is None
+    assert clock.overruns >= 2 and clock.error is None
     s = lateness_summary([0.001, 0.002, 0.003])
     assert s == {"ticks": 3, "p50_ms": 2.0, "p99_ms": 2.98, "max_ms": 3.0}
 

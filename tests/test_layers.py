@@ -12,8 +12,9 @@ PACKAGE = Path(phantomjam.__file__).parent
 
 # The layers, lowest first: each top-level module or sub-package of phantomjam in one.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    # foundations every layer may use: configuration, files, host setup, signal names, types
-    ("config", "io", "devices", "signals", "arrays"),
+    # foundations every layer may use: configuration, files, host setup, signal names, types,
+    # fixed-rate loops
+    ("config", "io", "devices", "signals", "arrays", "clock"),
     # the models
     ("kinematics", "traffic", "vehicle", "pedal", "control", "driver"),
     ("engine",),

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from phantomjam.bridge import protocol as pp
-from phantomjam.bridge.clock import Ticker, request_realtime
+from phantomjam.clock import Ticker, request_realtime
 from phantomjam.config import Scenario
 from phantomjam.pedal.dynamics import PedalParams, pedal_step
 

@@ -42,8 +42,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from phantomjam.bridge import protocol as pp
-from phantomjam.bridge.clock import Ticker, request_realtime
 from phantomjam.bridge.law import PedalLaw, law_force, law_terms
+from phantomjam.clock import Ticker, request_realtime
 from phantomjam.config import Scenario
 from phantomjam.drive.sources import hold_samples
 

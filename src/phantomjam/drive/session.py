@@ -3,7 +3,7 @@
 The server (``phantomjam.drive.server``) only forwards the pages' messages to
 :meth:`ParticipantSession.advance` and friends, and reads :meth:`state` and the latest frame;
 all timing is here: a drive builds its ``LiveSession`` while its instructions show, then runs it
-on a :class:`~phantomjam.drive.clock.Clock` at the traffic rate. Each tick:
+on a :class:`~phantomjam.clock.Clock` at the traffic rate. Each tick:
 ``a, b = source.pedals(substeps)``; in automated the driver takes over once the brake passes
 ``drive.takeover_brake``; ``frame = live.tick(a, b, takeover)``; ``source.guidance(frame)``;
 the row goes to the tick stream. A source that is not healthy (the page hidden or closed, no
@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from phantomjam.clock import Clock, lateness_summary
 from phantomjam.config import Scenario
 from phantomjam.drive import flow
-from phantomjam.drive.clock import Clock, lateness_summary
 from phantomjam.drive.sources import pedal_sources
 from phantomjam.drive.writer import VECTOR_FIELDS, TickWriter
 from phantomjam.io import atomic_write_json
