@@ -25,12 +25,11 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from phantomjam.bridge import protocol as pp
-from phantomjam.bridge.udp import BridgeConfig, UdpPedalSource
+from phantomjam.bridge.udp import BridgeConfig, Guidance, UdpPedalSource
 from phantomjam.config import Scenario, with_updates
 
 SETTINGS = (  # (label, spin_s, realtime priority)
@@ -39,14 +38,6 @@ SETTINGS = (  # (label, spin_s, realtime priority)
     ("sleep + 0.5 ms spin, normal priority", 0.0005, 0),
     ("sleep only, normal priority", 0.0, 0),
 )
-
-
-@dataclass(frozen=True)
-class Guidance:
-    accel_pedal_ideal_rad: float = 0.05
-    brake_pedal_ideal_rad: float = 0.0
-    servo_active: bool = False
-    done: bool = False
 
 
 def _ms(x: np.ndarray) -> dict:
@@ -146,7 +137,7 @@ def main() -> None:
             )
             src.start()
             _wait_for_link(src)
-            src.guidance(Guidance())
+            src.guidance(Guidance(accel_pedal_ideal_rad=0.05))
             src.arm()
             time.sleep(1.0)  # settle, then measure a fresh window
             n_periods, n_rtt = len(src.loop_periods_s()), len(src.round_trips_s())

@@ -5,26 +5,15 @@ drive's server feeds it for the brake."""
 
 import socket
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from phantomjam.bridge.sim import PedalSim
-from phantomjam.bridge.udp import UdpPedalSource
+from phantomjam.bridge.udp import Guidance, UdpPedalSource
 from phantomjam.config import ConfigError, Scenario
 from phantomjam.drive import parse_input
 from phantomjam.drive.sources import BrowserSource, PedalPair, pedal_sources
-
-
-@dataclass(frozen=True)
-class Guidance:
-    """The guidance fields of a drive's Frame the bridge reads."""
-
-    accel_pedal_ideal_rad: float = 0.05
-    brake_pedal_ideal_rad: float = 0.1
-    servo_active: bool = False
-    done: bool = False
 
 
 def _free_port() -> int:
@@ -76,7 +65,7 @@ def test_a_pair_drives_the_accelerator_from_udp_and_the_brake_from_the_page():
         h = pair.health()
         assert h["ok"] and not h["brake"]["ok"] and "no pedal input" in h["brake"]["reason"]
         # the guidance goes to the pedal alone
-        pair.guidance(Guidance())
+        pair.guidance(Guidance(accel_pedal_ideal_rad=0.05, brake_pedal_ideal_rad=0.1))
         assert page.latest_frame is None
         assert udp._guidance  # the bridge renders it from its next command on
         pair.submit(0.0, 0.3, 2000.0, "gamepad", "DualSense")

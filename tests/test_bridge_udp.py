@@ -10,7 +10,6 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -21,6 +20,7 @@ from phantomjam.bridge.sim import PedalSim
 from phantomjam.bridge.udp import (
     BridgeConfig,
     BridgeError,
+    Guidance,
     UdpPedalSource,
     parse_udp_input,
     raise_on_sigterm,
@@ -28,16 +28,6 @@ from phantomjam.bridge.udp import (
 from phantomjam.cli import app
 from phantomjam.config import Scenario, with_updates
 from phantomjam.live import LiveSession
-
-
-@dataclass(frozen=True)
-class Guidance:
-    """The guidance fields of a drive's Frame (phantomjam.live.Frame) the bridge reads."""
-
-    accel_pedal_ideal_rad: float = 0.0
-    brake_pedal_ideal_rad: float = 0.0
-    servo_active: bool = False
-    done: bool = False
 
 
 class ScriptedDevice:

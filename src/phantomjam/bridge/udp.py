@@ -48,6 +48,19 @@ from phantomjam.config import Scenario
 from phantomjam.drive.sources import hold_samples
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """The guidance :meth:`UdpPedalSource.guidance` reads: the fields of that name of a drive's
+    :class:`phantomjam.live.Frame`, for a host that computes its guidance without one."""
+
+    accel_pedal_ideal_rad: float = 0.0
+    brake_pedal_ideal_rad: float = 0.0
+    servo_active: bool = False
+    done: bool = False
+
+
 PEDAL_IDS = {"accelerator": pp.ACCELERATOR, "brake": pp.BRAKE}
 _RING = 1 << 17  # timing samples kept: 131 s at 1 kHz
 _SENT = 1 << 12  # send times kept per pedal, for round trips (4 s at 1 kHz)
