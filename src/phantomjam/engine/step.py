@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from phantomjam import kinematics
 from phantomjam.arrays import Array
@@ -37,13 +38,56 @@ class StepSignals(NamedTuple):
     brake_pedal_substeps: Array
 
 
+# Threefry-2x32 with 20 rounds (Salmon, Moraes, Dror & Shaw, "Parallel random numbers: as easy
+# as 1, 2, 3", SC 2011), written out: JAX's CPU lowering runs its 20 rounds as a rolled loop of
+# five, which costs ≈ 10–15 % more inside the session's scan (docs/performance.md). Same
+# algorithm, same key schedule, hence the very bits of jax.random (tests/test_engine_noise.py).
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_KS_PARITY = np.uint32(0x1BD11BDA)
+
+
+def _rotl(x, d: int):
+    return jax.lax.shift_left(x, np.uint32(d)) | jax.lax.shift_right_logical(x, np.uint32(32 - d))
+
+
+def threefry2x32(k1, k2, x1, x2):
+    """The Threefry-2x32-20 block of key (k1, k2) and counter (x1, x2), uint32 arrays that
+    broadcast together; JAX's ``threefry2x32_p``, unrolled."""
+    ks = (k1, k2, k1 ^ k2 ^ _KS_PARITY)
+    x1, x2 = x1 + ks[0], x2 + ks[1]
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            x1 = x1 + x2
+            x2 = _rotl(x2, r) ^ x1
+        x1 = x1 + ks[(i + 1) % 3]
+        x2 = x2 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x1, x2
+
+
 def noise_draws(key_data, steps, vehicles: int, dtype=jnp.float32):
     """Standard normals for the given step indices, shape (len(steps), vehicles): the draw of
-    step k comes from fold_in(key, k), so it never depends on how steps are grouped."""
-    key = jax.random.wrap_key_data(key_data)
-    return jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(key, k), (vehicles,), dtype))(
-        steps
-    )
+    step k is ``jax.random.normal(jax.random.fold_in(key, k), (vehicles,))`` (threefry key,
+    JAX's default partitionable bits), so it never depends on how steps are grouped.
+
+    Computed here from the unrolled hash, bit for bit what jax.random gives: fold_in hashes the
+    counter (0, k) with the run's key; the car's 32 bits are the two words of the new key's hash
+    of (0, car) XORed; the float32 uniform in (−1, 1) is built from their top 23 bits and
+    mapped through √2·erfinv, as ``jax.random.normal`` does."""
+    if jnp.dtype(dtype) != jnp.float32:
+        key = jax.random.wrap_key_data(key_data)
+        return jax.vmap(
+            lambda k: jax.random.normal(jax.random.fold_in(key, k), (vehicles,), dtype)
+        )(steps)
+    key_data = jnp.asarray(key_data, jnp.uint32)
+    s = jnp.asarray(steps).astype(jnp.uint32)
+    f1, f2 = threefry2x32(key_data[0], key_data[1], jnp.zeros_like(s), s)  # fold_in(key, k)
+    car = jnp.arange(vehicles, dtype=jnp.uint32)[None, :]
+    b1, b2 = threefry2x32(f1[:, None], f2[:, None], jnp.zeros_like(car), car)
+    mantissa = jax.lax.shift_right_logical(b1 ^ b2, np.uint32(9)) | np.uint32(0x3F800000)
+    u = jax.lax.bitcast_convert_type(mantissa, jnp.float32) - np.float32(1.0)  # [0, 1)
+    lo = np.nextafter(np.float32(-1.0), np.float32(0.0))
+    u = jax.lax.max(lo, u * (np.float32(1.0) - lo) + lo)
+    return np.float32(np.sqrt(2.0)) * jax.lax.erf_inv(u)
 
 
 def step(structure: Structure, params: Params, state: State, inputs: EgoInputs, noise):
