@@ -160,8 +160,10 @@ def run_sumo_ring(
     The cars start at rest, evenly spaced. They are inserted in one untimed step at t=0; then
     ``round(duration_s / step_s)`` calls of ``libsumo.simulationStep()`` are timed.
 
-    Returns {"vehicle_steps": int, "wall_s": float, "vsteps_per_s": float,
-    "mean_speed_mps": float}, where the mean speed is over all cars at the end (a sanity value).
+    Returns {"vehicle_steps": int, "wall_s": float, "vsteps_per_s": float, "cpu_s": float,
+    "vsteps_per_cpu_s": float, "mean_speed_mps": float}: wall and CPU time (this process's,
+    ``time.process_time``; SUMO steps in one thread, so CPU seconds are core-seconds) of the
+    stepping loop; the mean speed is over all cars at the end (a sanity value).
     """
     n_steps = round(duration_s / step_s)
     if n_vehicles < 1 or n_steps < 1:
@@ -217,10 +219,11 @@ def run_sumo_ring(
             if present != n_vehicles:
                 raise RuntimeError(f"SUMO inserted {present} of {n_vehicles} cars")
 
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             for _ in range(n_steps):
                 libsumo.simulationStep()
             wall_s = time.perf_counter() - start
+            cpu_s = time.process_time() - cpu_start
 
             ids = libsumo.vehicle.getIDList()
             if len(ids) != n_vehicles:
@@ -234,6 +237,8 @@ def run_sumo_ring(
         "vehicle_steps": vehicle_steps,
         "wall_s": wall_s,
         "vsteps_per_s": vehicle_steps / wall_s,
+        "cpu_s": cpu_s,
+        "vsteps_per_cpu_s": vehicle_steps / cpu_s,
         "mean_speed_mps": mean_speed,
     }
 

@@ -3,10 +3,15 @@
     python benchmarks/vs_sumo.py [--batch 1024] [--repeats 3]
 
 Prints vehicle-steps per second (one vehicle advanced by one 0.1 s traffic step) and ends with
-one line ``single_s=… batch_vsteps_per_s=… sumo_vsteps_per_s=… batch_ratio=…``. Compile time is
-reported separately; timings are the best of ``--repeats`` warm runs. The SUMO ring (IDM, 0.1 s
-step, no noise) is :mod:`sumo_ring`; phantomjam runs its default scenario (ACC traffic with
-noise, human-like ego through pedals and car dynamics), i.e. more work per vehicle-step.
+one line ``single_s=… batch_vsteps_per_s=… sumo_vsteps_per_s=… batch_ratio=…
+batch_vsteps_per_core_s=… sumo_vsteps_per_core_s=… batch_ratio_per_core=…``. Compile time is
+reported separately; timings are the best of ``--repeats`` warm runs. *Per core* divides by CPU
+seconds (``time.process_time``: every thread of the process, so the batch's two XLA devices
+count twice) instead of wall seconds: SUMO steps in one thread, the batch is sharded over every
+core, and CPU time is also what stays put when other processes share the machine. The SUMO
+ring (IDM, 0.1 s step, no noise, the scenario's ring and IDM parameters in every repeat) is
+:mod:`sumo_ring`; phantomjam runs its default scenario (ACC traffic with noise, human-like ego
+through pedals and car dynamics), i.e. more work per vehicle-step.
 Not part of the test suite: timings never gate a test.
 """
 
@@ -26,12 +31,19 @@ from phantomjam import load_scenario, simulate, simulate_batch, with_updates  # 
 
 
 def best(fn, repeats: int) -> float:
-    times = []
+    return best_wall_cpu(fn, repeats)[0]
+
+
+def best_wall_cpu(fn, repeats: int) -> tuple[float, float]:
+    """The best wall time and the best CPU time (this process, all threads) of ``repeats``
+    calls."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return min(wall), min(cpu)
 
 
 def main() -> None:
@@ -73,18 +85,20 @@ def main() -> None:
     t = time.perf_counter()
     simulate_batch(batch, record=False)
     compile_batch = time.perf_counter() - t
-    batch_s = best(lambda: simulate_batch(batch, record=False), args.repeats)
+    batch_s, batch_cpu_s = best_wall_cpu(lambda: simulate_batch(batch, record=False), args.repeats)
     batch_rate = args.batch * n * steps / batch_s
+    batch_core_rate = args.batch * n * steps / batch_cpu_s
     print(
-        f"batch of {args.batch}: compile+first run {compile_batch:.2f} s; warm {batch_s:.3f} s "
-        f"= {batch_rate:.3g} vsteps/s"
+        f"batch of {args.batch} on {len(jax.devices())} devices: compile+first run "
+        f"{compile_batch:.2f} s; warm {batch_s:.3f} s = {batch_rate:.3g} vsteps/s; "
+        f"{batch_cpu_s:.3f} CPU s = {batch_core_rate:.3g} vsteps per core-second"
     )
 
-    sumo_rate = float("nan")
+    sumo_rate = sumo_core_rate = float("nan")
     if not args.no_sumo:
         from sumo_ring import run_sumo_ring
 
-        r = run_sumo_ring(
+        ring = dict(
             n_vehicles=n,
             length_m=sc.ring.length_m,
             vehicle_length_m=sc.ring.vehicle_length_m,
@@ -97,17 +111,21 @@ def main() -> None:
             min_gap_m=sc.traffic.min_gap_m,
             delta=sc.traffic.delta,
         )
-        for _ in range(args.repeats - 1):
-            r2 = run_sumo_ring(n_vehicles=n, length_m=sc.ring.length_m)
-            r = max(r, r2, key=lambda x: x["vsteps_per_s"])
-        sumo_rate = r["vsteps_per_s"]
+        runs = [run_sumo_ring(**ring) for _ in range(args.repeats)]  # the same ring each time
+        sumo_rate = max(r["vsteps_per_s"] for r in runs)
+        sumo_core_rate = max(r["vsteps_per_cpu_s"] for r in runs)
+        wall_s, cpu_s = min(r["wall_s"] for r in runs), min(r["cpu_s"] for r in runs)
         print(
-            f"SUMO (libsumo, IDM, {sc.time.dt_s} s): {r['wall_s']:.3f} s = {sumo_rate:.3g} "
-            f"vsteps/s; single-session ratio {n * steps / single / sumo_rate:.2f}"
+            f"SUMO (libsumo, IDM, {sc.time.dt_s} s): {wall_s:.3f} s = {sumo_rate:.3g} "
+            f"vsteps/s; {cpu_s:.3f} CPU s = {sumo_core_rate:.3g} vsteps per core-second; "
+            f"single-session ratio {n * steps / single / sumo_rate:.2f}"
         )
     print(
         f"single_s={single:.4f} batch_vsteps_per_s={batch_rate:.4g} "
-        f"sumo_vsteps_per_s={sumo_rate:.4g} batch_ratio={batch_rate / sumo_rate:.1f}"
+        f"sumo_vsteps_per_s={sumo_rate:.4g} batch_ratio={batch_rate / sumo_rate:.1f} "
+        f"batch_vsteps_per_core_s={batch_core_rate:.4g} "
+        f"sumo_vsteps_per_core_s={sumo_core_rate:.4g} "
+        f"batch_ratio_per_core={batch_core_rate / sumo_core_rate:.1f}"
     )
 
 
