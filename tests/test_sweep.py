@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from phantomjam.cli import app
 from phantomjam.config import ConfigError
 from phantomjam.sweep import SweepError, chunks, load_sweep_spec, run_sweep
-from phantomjam.sweep.runner import run_chunk
+from phantomjam.sweep.runner import Refused, run_chunk, run_chunk_or_refuse
 
 BASE = """
 [time]
@@ -230,3 +230,38 @@ def test_an_unreachable_scheduler_is_one_error(tmp_path):
 def test_a_spec_must_leave_samples_after_the_cut(tmp_path):
     with pytest.raises(ConfigError, match="sweep.cut_s"):
         load_sweep_spec(_write(tmp_path, SPEC.replace("cut_s = 5", "cut_s = 20")))
+
+
+STUDY = """
+participants = 2
+conditions = ["manual", "haptic"]
+[session]
+duration_s = 30
+[transient]
+round_to_s = {round_to}
+"""
+STUDY_SPEC = """
+[sweep]
+base = "base.toml"
+[grid]
+"ego.controller.haptic_release_npr2" = [0, 300]
+"""
+
+
+def test_a_study_sweep_whose_automatic_cut_leaves_no_window_is_refused_at_the_edge(tmp_path):
+    """The automatic cut is 0 or a whole multiple of transient.round_to_s: rounding to 30 s in
+    a 30 s window leaves nothing once any run has a transient, so the spec is refused before a
+    worker starts (exit 2, one line, nothing written)."""
+    line = _cli_error(tmp_path, STUDY_SPEC, STUDY.format(round_to=30))
+    assert "transient.round_to_s = 30 s" in line and "[0, 30 s)" in line
+    load_sweep_spec(_write(tmp_path, STUDY_SPEC, STUDY.format(round_to=20)))  # may leave one
+
+
+def test_a_cut_beyond_the_window_found_by_running_is_a_refusal_not_a_fault(tmp_path):
+    """Rounded to 20 s, the runs' latest transient end (≈ 23 s from the packed start) gives a
+    40 s cut in a 30 s window: known only after simulating; the worker returns the one-line
+    reason (no traceback in its log) and the client raises it as a SweepError."""
+    spec = load_sweep_spec(_write(tmp_path, STUDY_SPEC, STUDY.format(round_to=20)))
+    got = run_chunk_or_refuse(spec, chunks(spec)[0])
+    assert isinstance(got, Refused)
+    assert "the automatic transient cut, 40 s" in got.reason and "[0, 30 s)" in got.reason

@@ -35,6 +35,7 @@ import pandas as pd
 from distributed import WorkerPlugin
 from tqdm import tqdm
 
+from phantomjam.config import ConfigError
 from phantomjam.io import DataFileError, atomic_write_bytes, atomic_write_parquet, atomic_write_text
 from phantomjam.recording import package_version
 from phantomjam.study import metrics, protocol
@@ -110,6 +111,25 @@ def run_chunk(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame:
         ids = pd.DataFrame([_ids(spec, c, s)] * len(table))
         tables.append(pd.concat([ids, table], axis=1))
     return _typed(pd.concat(tables, ignore_index=True), spec)
+
+
+@dataclasses.dataclass(frozen=True)
+class Refused:
+    """A chunk the worker refused to score (a bad value found only by running it, e.g. a
+    study's automatic transient cut beyond its analysis window): the one-line reason. Returned,
+    not raised, so the worker logs no traceback; the client raises it as a SweepError."""
+
+    chunk_id: str
+    reason: str
+
+
+def run_chunk_or_refuse(spec: SweepSpec, chunk: Chunk) -> pd.DataFrame | Refused:
+    """:func:`run_chunk`, with the errors that name a bad setting returned as :class:`Refused`
+    (anything else is a fault, and raises with its traceback)."""
+    try:
+        return run_chunk(spec, chunk)
+    except (ConfigError, DataFileError) as e:
+        return Refused(chunk.chunk_id, str(e))
 
 
 def _ids(spec: SweepSpec, cell: int, seed: int) -> dict:
@@ -307,13 +327,17 @@ def _run_chunks(client, spec: SweepSpec, todo: list[Chunk], out: Path, bar, per:
     shared = client.scatter(spec, broadcast=True)
     tag = spec.spec_hash[:10]
     futures = {
-        client.submit(run_chunk, shared, c, key=f"phantomjam-{tag}-{c.chunk_id}", pure=False): c
+        client.submit(
+            run_chunk_or_refuse, shared, c, key=f"phantomjam-{tag}-{c.chunk_id}", pure=False
+        ): c
         for c in todo
     }
     try:
         for fut in as_completed(futures):
             chunk = futures[fut]
             df = fut.result()
+            if isinstance(df, Refused):
+                raise SweepError(df.reason)
             atomic_write_parquet(out / RESULTS / f"{chunk.chunk_id}.parquet", df)
             bar.update(len(chunk.items) * per)
     except BaseException:

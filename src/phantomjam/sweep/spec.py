@@ -53,7 +53,7 @@ from phantomjam.config import (
 )
 from phantomjam.engine import structure_of
 from phantomjam.study import protocol
-from phantomjam.study.config import StudyConfig, load_study_config
+from phantomjam.study.config import StudyConfig, analysis_end_s, load_study_config
 
 SWEEP_FORMAT = "phantomjam.sweep/1"
 # Keys that only a study config has (a scenario has ring, time, initial, traffic, ego, metrics,
@@ -260,6 +260,8 @@ def make_spec(
     spec = SweepSpec(sweep, grid, n or 0, seed, ranges, level, base_scenario, base_study, cells)
     if level == "session":
         _check_cut(spec)
+    else:
+        _check_study_cut(base_study)
     return spec
 
 
@@ -341,6 +343,26 @@ def _check_cut(spec: SweepSpec) -> None:
                 f"invalid sweep spec: sweep.cut_s = {spec.sweep.cut_s:g} s leaves no samples before"
                 f" the metrics' end, {end:g} s (allowed: 0 ≤ sweep.cut_s < {end:g})"
             )
+
+
+def _check_study_cut(study: StudyConfig) -> None:
+    """Study level: refuse, before any worker starts, an automatic transient cut that cannot
+    leave an analysis window. The automatic cut is the latest transient end rounded up to
+    ``transient.round_to_s`` (phantomjam.study.metrics.study_cut_s): 0 when no run has one,
+    else a whole multiple ≥ 1 of it; with the rounding at or beyond the window's end every study
+    in which any run has a transient (a stop-and-go wave does) would fail after simulating.
+    A cut that depends on the data (the latest transient end itself beyond the window) is only
+    known once a study has run; that one stops the sweep with one line too (its first chunk)."""
+    if study.transient.cut_s is not None:
+        return  # a fixed cut: checked with the study config (StudyConfig)
+    end, step = analysis_end_s(study), study.transient.round_to_s
+    if step >= end:
+        raise ConfigError(
+            f"invalid sweep spec: sweep.base: the automatic transient cut is a multiple of "
+            f"transient.round_to_s = {step:g} s, which leaves nothing of the analysis window "
+            f"[0, {end:g} s) (the session's end or the failure) (allowed: transient.round_to_s "
+            f"< {end:g}, or a fixed transient.cut_s < {end:g})"
+        )
 
 
 def metrics_end_s(scenario: Scenario) -> float:
