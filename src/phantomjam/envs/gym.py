@@ -12,23 +12,65 @@ One ring, stepped by the same pure functions as the vector environment
 seed ``s`` (its per-car heterogeneity and traffic noise); without a seed, the next episode's
 seed is drawn from the environment's generator. An episode is truncated at the scenario's
 duration and terminated by a collision.
+
+Per ``env.step`` the physics of a ring-step costs ≈ 1 µs; what a step call costs beyond it is
+passing arrays to and from the compiled program (≈ 1 µs per array, and a device-to-host copy
+per value read). So the ring's parameters and state live on the device as a few packed
+buffers (phantomjam.engine.packed, as the live tick keeps them), the state's donated and
+replaced each step, and each step returns one row — observation, reward, termination and the
+step count — read back in one transfer.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium as gym
 import jax
+import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
 from phantomjam.config import Scenario, load_scenario
-from phantomjam.envs.ring import RingTask, RingTaskConfig
+from phantomjam.engine.packed import Packing
+from phantomjam.envs.ring import EnvState, RingTask, RingTaskConfig
 
-_step = jax.jit(lambda task, params, state, action: task.step(params, state, action),
-                static_argnums=0)  # fmt: skip
-_reset = jax.jit(lambda task, params, sim: task.reset(params, sim), static_argnums=0)
+
+def _row(env: EnvState):
+    """What a step gives back, as one float32 row: obs, reward, terminated, traffic steps."""
+    f32 = jnp.float32
+    tail = jnp.stack([env.reward.astype(f32), env.terminated.astype(f32), env.sim.step.astype(f32)])
+    return jnp.concatenate([env.obs.astype(f32), tail])
+
+
+@functools.cache
+def _compiled(task: RingTask, params_packing: Packing, sim_packing: Packing, env_packing: Packing):
+    """The env's reset and step on packed buffers, compiled for this task (cached: every
+    episode and every env of the task shares them)."""
+
+    def reset(param_buffers, sim_buffers):
+        env = task.reset(params_packing.unpack(param_buffers), sim_packing.unpack(sim_buffers))
+        return env_packing.pack(env, jnp), _row(env)
+
+    def step(param_buffers, env_buffers, action):
+        params = params_packing.unpack(param_buffers)
+
+        # Inside a loop the body is compiled as one function (phantomjam.devices); a step at
+        # the top level (a scan of one traffic step is inlined) would run as some hundred
+        # separately dispatched kernels. So: two passes, the second doing nothing (as the live
+        # tick does).
+        def body(buffers, i):
+            def advance(b):
+                return env_packing.pack(task.step(params, env_packing.unpack(b), action), jnp)
+
+            return jax.lax.cond(i == 0, advance, lambda b: b, buffers), None
+
+        buffers, _ = jax.lax.scan(body, tuple(env_buffers), jnp.arange(2))
+        return buffers, _row(env_packing.unpack(buffers))
+
+    return jax.jit(reset), jax.jit(step, donate_argnums=1)
+
 
 OBS_SPEED_MAX_MPS = 100.0  # observation bound of every speed (the config allows v0 ≤ 70 m/s)
 
@@ -64,32 +106,39 @@ class RingEnv(gym.Env):
             obs_high = np.concatenate([obs_high, np.full(n, OBS_SPEED_MAX_MPS, np.float32)])
         self.observation_space = spaces.Box(obs_low, obs_high, dtype=np.float32)
         self._params = None
-        self._state = None
+        self._state = None  # the packed EnvState on the device
+        self._step_fn = None
         self._steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         ring_seed = seed if seed is not None else int(self.np_random.integers(2**31))
         params, start = self.task.initial(self.scenario, [ring_seed])
-        self._params = jax.tree.map(lambda x: x[0], params)
-        self._state = _reset(self.task, self._params, jax.tree.map(lambda x: x[0], start))
+        params, start = (jax.tree.map(lambda x: x[0], t) for t in (params, start))
+        params_packing, sim_packing = Packing.of(params), Packing.of(start)
+        n = self.task.obs_size
+        env = EnvState(start, np.zeros(n, np.float32), np.float32(0), np.asarray(False))
+        reset_fn, self._step_fn = _compiled(self.task, params_packing, sim_packing, Packing.of(env))
+        self._params = jax.device_put(params_packing.pack(params))
+        self._state, row = reset_fn(self._params, jax.device_put(sim_packing.pack(start)))
         self._steps = 0
-        return self._obs(), {"seed": ring_seed, "time_s": 0.0}
+        return self._obs(np.asarray(row)), {"seed": ring_seed, "time_s": 0.0}
 
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
-        self._state = _step(self.task, self._params, self._state, action)
+        self._state, row = self._step_fn(self._params, self._state, action)
+        row = np.asarray(row)  # the one transfer of the step
+        n = self.task.obs_size
         self._steps += 1
-        terminated = bool(self._state.terminated)
+        terminated = bool(row[n + 1] > 0.5)
         truncated = self._steps >= self.task.decisions and not terminated
-        sim = self._state.sim
-        info = {"time_s": float(sim.step) * self.scenario.time.dt_s, "collision": terminated}
-        return self._obs(), float(self._state.reward), terminated, truncated, info
+        info = {"time_s": float(row[n + 2]) * self.scenario.time.dt_s, "collision": terminated}
+        return self._obs(row), float(row[n]), terminated, truncated, info
 
-    def _obs(self) -> np.ndarray:
-        obs = np.asarray(self._state.obs, dtype=np.float32)
+    def _obs(self, row: np.ndarray) -> np.ndarray:
+        obs = row[: self.task.obs_size]
         # a bound, not a model change: a gap beyond ±L or a speed beyond the bound cannot occur
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
