@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -97,6 +98,20 @@ def test_a_swap_cut_between_its_renames_is_finished(study_copy, tmp_path):
     assert folder.open_study(d).directory == d
     assert (d / "marker").read_text() == "new" and not old.exists() and not staging.exists()
     assert not (d / ".complete").exists()
+
+
+def test_a_replaced_study_is_deleted_in_the_background(study_copy):
+    d = study_copy
+    leftover = d.parent / f".{d.name}.trash-1-2"  # a deletion cut short (killed machine)
+    (leftover / "runs").mkdir(parents=True)
+    res = run_study(load_study_config(overrides=OTHER), d, **QUIET)
+    assert res.directory == d and folder.open_study(d).config.session.end_after_control_s == 3
+    assert not leftover.exists()  # finished by the next study of the folder
+    assert not folder._old_dir(d).exists()  # the old study left at once under a trash name...
+    deadline = time.monotonic() + 30
+    while list(d.parent.glob(f".{d.name}.trash-*")):  # ...which its own process deletes
+        assert time.monotonic() < deadline, "the replaced study was never deleted"
+        time.sleep(0.05)
 
 
 def test_one_study_at_a_time_per_folder(study_copy):

@@ -1,5 +1,6 @@
-"""The study's analysis in a second process (`phantomjam study`): the same files as the
-analysis in the study's own process, and no process left behind when the study is killed."""
+"""The study's analysis in a second process and the report's figures in forked ones
+(`phantomjam study`): the same files as the analysis in the study's own process, and no process
+left behind when the study is killed."""
 
 from __future__ import annotations
 
@@ -47,9 +48,15 @@ def test_the_second_process_writes_what_the_study_process_writes(small_study, tm
     assert r.returncode == 0, r.stderr.decode()[-2000:]
     for name in ("metrics.csv", "stats.csv", "findings.csv", "sessions.csv"):
         assert (out / name).read_bytes() == (small_study.directory / name).read_bytes(), name
-    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
-        p.name for p in (small_study.directory / "figures").iterdir()
-    )
+    # the figures made in forked processes there, one after another in this process here
+    figures = sorted(p.name for p in (small_study.directory / "figures").iterdir())
+    assert sorted(p.name for p in (out / "figures").iterdir()) == figures
+    for name in figures:
+        got, want = (
+            (out / "figures" / name).read_bytes(),
+            (small_study.directory / "figures" / name).read_bytes(),
+        )
+        assert got == want, name
 
 
 def test_a_killed_study_leaves_no_analysis_process():

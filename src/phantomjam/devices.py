@@ -152,3 +152,22 @@ def compile_loops_whole() -> None:
     else:
         flags.append(extra + option)
     os.environ["XLA_FLAGS"] = " ".join(flags)
+
+
+def can_fork() -> bool:
+    """Whether this process may fork helper processes (the study's analysis, the report's
+    figures): on Linux, before JAX starts — a process forked after JAX's threads started may
+    deadlock in the child."""
+    return sys.platform.startswith("linux") and "jax" not in sys.modules
+
+
+def die_with_parent() -> None:
+    """End the calling (forked) process when its parent ends (Linux's PR_SET_PDEATHSIG), so a
+    command killed with SIGKILL leaves none of its helper processes behind."""
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() == 1:  # the parent died before the call
+        os._exit(1)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 import math
+import multiprocessing
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +14,7 @@ matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from phantomjam import devices  # noqa: E402
 from phantomjam.io import atomic_write_bytes  # noqa: E402
 from phantomjam.recording import Recording  # noqa: E402
 
@@ -131,6 +134,30 @@ def figure_png(fig, dpi: int = 130) -> bytes:
     finally:
         plt.close(fig)
     return buf.getvalue()
+
+
+_BUILDERS: list[Callable[[], object]] = []  # the figures render_pngs hands its processes
+_DPI = [130]
+
+
+def _render(i: int) -> bytes:
+    return figure_png(_BUILDERS[i](), _DPI[0])
+
+
+def render_pngs(builders: list[Callable[[], object]], dpi: int = 130, processes: int = 2):
+    """The figure each builder makes, rendered as PNG, in ``builders``' order. Rendering is
+    most of a report's time and runs on one core, so where this process may fork
+    (phantomjam.devices.can_fork) the figures are made in ``processes`` forked processes: they
+    share the builders' data by the fork, and only the PNG bytes come back."""
+    if processes < 2 or len(builders) < 2 or not devices.can_fork():
+        return [figure_png(build(), dpi) for build in builders]
+    _BUILDERS[:], _DPI[0] = builders, dpi
+    context = multiprocessing.get_context("fork")
+    try:
+        with context.Pool(min(processes, len(builders)), devices.die_with_parent) as pool:
+            return pool.map(_render, range(len(builders)), chunksize=1)
+    finally:
+        _BUILDERS.clear()
 
 
 def save_figure(fig, path: Path, dpi: int = 130) -> Path:

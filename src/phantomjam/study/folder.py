@@ -27,6 +27,9 @@ import fcntl
 import math
 import os
 import shutil
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -90,7 +93,9 @@ def finish_interrupted_swap(out: Path) -> None:
         if not out.exists():
             os.rename(old, out)  # the new study was not complete: the old one stays
         else:
-            shutil.rmtree(old)
+            remove_in_background(old, _trash_dir(out))
+    for trash in out.parent.glob(f".{out.name}.trash-*"):  # a removal cut short
+        shutil.rmtree(trash, ignore_errors=True)
 
 
 def check_out_dir(out: Path) -> None:
@@ -171,7 +176,28 @@ def _swap_in(staging: Path, out: Path) -> None:
     for marker in (_COMPLETE, _LOCK):
         (out / marker).unlink(missing_ok=True)
     if old.exists():
-        shutil.rmtree(old)
+        remove_in_background(old, _trash_dir(out))
+
+
+def _trash_dir(out: Path) -> Path:
+    """A unique hidden name beside ``out`` for a replaced study on its way out."""
+    return out.parent / f".{out.name}.trash-{os.getpid()}-{time.time_ns()}"
+
+
+def remove_in_background(folder: Path, trash: Path) -> None:
+    """Rename ``folder`` to ``trash`` (at once) and delete that in a process of its own, which
+    outlives this one: the 72 runs of a replaced study take ≈ 1 s to delete, which the command
+    need not wait for. A deletion cut short is finished by the next study of that folder
+    (:func:`finish_interrupted_swap`)."""
+    os.rename(folder, trash)
+    code = "import shutil, sys; shutil.rmtree(sys.argv[1], ignore_errors=True)"
+    try:
+        subprocess.Popen(  # noqa: S603 (this interpreter, a fixed program)
+            [sys.executable, "-c", code, str(trash)], start_new_session=True,
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+    except OSError:
+        shutil.rmtree(trash, ignore_errors=True)
 
 
 def _resumable_runs(staging: Path, cfg: StudyConfig, plans) -> set[str]:

@@ -6,12 +6,13 @@ from __future__ import annotations
 import base64
 import html
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from phantomjam.analysis.plots import figure_png
+from phantomjam.analysis.plots import render_pngs
 from phantomjam.analysis.study_figures import (
     SESSION_METRICS,
     acceptance_plot,
@@ -222,18 +223,19 @@ def write_report(result, data, example) -> Path:
     # in the config's order, not the drive's (a live participant may not have driven them all)
     example = {c: example[c] for c in cfg.conditions if c in example}
     effects = effect_sizes(result.stats)
-    figures: list[tuple[str, str, object]] = [
+    # (file, caption, builder): the figures are made in render_pngs, side by side
+    figures: list[tuple[str, str, Callable[[], object]]] = [
         ("effects.png", "Effect sizes with 95 % confidence intervals, the seed's (grey circles, "
          "from its t and 24 participants, or its discordant pairs) beside this run's (black "
-         "squares), one row per comparison a vs b.", effects_plot(effects)),
+         "squares), one row per comparison a vs b.", lambda: effects_plot(effects)),
         ("signals.png", f"Participant {p}: gap, speed, pedal input, follower/ego/leader speeds "
-         "(seed Figs 5–8).", participant_signals(example, result.cut_s, p)),
+         "(seed Figs 5–8).", lambda: participant_signals(example, result.cut_s, p)),
         ("space_time.png", f"Participant {p}: space-time diagram per condition.",
-         space_time_panels(example, p)),
+         lambda: space_time_panels(example, p)),
         ("per_participant.png", "Each metric per condition, a line per participant (seed Figs 9, "
-         "10, 12, 14).", per_participant(table, cfg.conditions)),
+         "10, 12, 14).", lambda: per_participant(table, cfg.conditions)),
         ("boxplots.png", "Boxplots per metric and condition (seed Figs 11, 22–28).",
-         boxplots(table, cfg.conditions)),
+         lambda: boxplots(table, cfg.conditions)),
     ]  # fmt: skip
     failing = [c for c in cfg.conditions if c in FAILURE_CONDITIONS and c in set(table.condition)]
     if failing:
@@ -242,14 +244,14 @@ def write_report(result, data, example) -> Path:
                 for c in failing}  # fmt: skip
         figures.append(("gap_after_failure.png", "The gap from 30 s before the silent failure to "
                         "each session's end (seed Fig. 13).",
-                        gap_after_failure(gaps, cfg.session.failure_s)))  # fmt: skip
+                        lambda: gap_after_failure(gaps, cfg.session.failure_s)))  # fmt: skip
     if result.acceptance is not None:
         figures.append(("acceptance.png", "Van der Laan acceptance, a line per participant (seed "
-                        "Fig. 15).", acceptance_plot(result.acceptance)))  # fmt: skip
+                        "Fig. 15).", lambda: acceptance_plot(result.acceptance)))  # fmt: skip
     images = []
-    for name, caption, fig in figures:
-        png = figure_png(fig, dpi=110)  # rendered once: the file and the report's copy
-        atomic_write_bytes(figs_dir / name, png)
+    pngs = render_pngs([build for _, _, build in figures], dpi=110)
+    for (name, caption, _), png in zip(figures, pngs, strict=True):
+        atomic_write_bytes(figs_dir / name, png)  # rendered once: the file and the report's copy
         images.append((name, caption, base64.b64encode(png).decode("ascii")))
     atomic_write_text(result.report, _html(result, images))
     return result.report

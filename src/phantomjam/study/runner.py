@@ -24,8 +24,6 @@ import contextlib
 import dataclasses
 import multiprocessing
 import os
-import signal
-import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -36,6 +34,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from phantomjam import devices
 from phantomjam.io import DataFileError, atomic_write_text, remove_orphan_tmp
 from phantomjam.study import acceptance, folder, protocol
 from phantomjam.study.config import StudyConfig, analysis_end_s
@@ -245,26 +244,15 @@ def analysis_process() -> Iterator[AnalysisProcess | None]:
     """An :class:`AnalysisProcess` for :func:`run_study`, or None where processes cannot be
     forked (not Linux) or JAX has already started (a process forked after it is unsafe): call
     it first, before anything imports JAX. The process ends with the block, or with this one."""
-    if not sys.platform.startswith("linux") or "jax" in sys.modules:
+    if not devices.can_fork():
         yield None
         return
     context = multiprocessing.get_context("fork")
-    pool = ProcessPoolExecutor(1, mp_context=context, initializer=_die_with_parent)
+    pool = ProcessPoolExecutor(1, mp_context=context, initializer=devices.die_with_parent)
     try:
         yield AnalysisProcess(pool)
     finally:
         pool.shutdown(cancel_futures=True)
-
-
-def _die_with_parent() -> None:
-    """The analysis process ends when the study's does (a study killed with SIGKILL leaves no
-    process behind): Linux's PR_SET_PDEATHSIG."""
-    import ctypes
-
-    pr_set_pdeathsig = 1
-    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-    if os.getppid() == 1:  # the parent died before the call
-        os._exit(1)
 
 
 def _import_analysis() -> int:
