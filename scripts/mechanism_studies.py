@@ -15,7 +15,10 @@ the participants' other parameters are the same draws):
 * ``default``: the default population (the four mechanisms, chosen before measuring);
 * ``none``: all four off — the participant model before the mechanisms (compliance U(0, 1));
 * ``no_threshold``, ``no_coast``, ``uniform_compliance``, ``no_force_task``: the default less
-  one mechanism.
+  one mechanism;
+* ``brake100``, ``brake100_none``: the seed's design plus guidance on the brake,
+  ``ego.controller.brake_guidance_npr = 100`` (docs/guidance.md), with and without the
+  mechanisms.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ NO_FORCE_TASK = _entry(
     groups="[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]",
     stream=2,
 )
+BRAKE_GUIDANCE = "scenario.ego.controller.brake_guidance_npr=100"
 VARIANTS: dict[str, list[str]] = {
     "default": [],
     "none": NO_THRESHOLD + NO_COAST + UNIFORM_COMPLIANCE + NO_FORCE_TASK,
@@ -53,6 +57,15 @@ VARIANTS: dict[str, list[str]] = {
     "no_coast": NO_COAST,
     "uniform_compliance": UNIFORM_COMPLIANCE,
     "no_force_task": NO_FORCE_TASK,
+    # a guidance design beyond the seed (docs/guidance.md): the brake guided too
+    "brake100": [BRAKE_GUIDANCE],
+    "brake100_none": [
+        BRAKE_GUIDANCE,
+        *NO_THRESHOLD,
+        *NO_COAST,
+        *UNIFORM_COMPLIANCE,
+        *NO_FORCE_TASK,
+    ],
 }
 LABELS = {
     "default": "chosen mechanisms",
@@ -61,6 +74,8 @@ LABELS = {
     "no_coast": "default, no coasting",
     "uniform_compliance": "default, compliance U(0, 1)",
     "no_force_task": "default, no force task",
+    "brake100": "brake guidance 100 N/rad",
+    "brake100_none": "brake guidance, no mechanisms",
 }
 
 
