@@ -16,6 +16,8 @@ the participants' other parameters are the same draws):
 * ``none``: all four off — the participant model before the mechanisms (compliance U(0, 1));
 * ``no_threshold``, ``no_coast``, ``uniform_compliance``, ``no_force_task``: the default less
   one mechanism;
+* ``force_jnd``: the default with the force JND (7 %) as the threshold instead of the stiffness
+  Weber fraction;
 * ``brake100``, ``brake100_none``: the seed's design plus guidance on the brake,
   ``ego.controller.brake_guidance_npr = 100`` (docs/guidance.md), with and without the
   mechanisms.
@@ -57,6 +59,8 @@ VARIANTS: dict[str, list[str]] = {
     "no_coast": NO_COAST,
     "uniform_compliance": UNIFORM_COMPLIANCE,
     "no_force_task": NO_FORCE_TASK,
+    # the force JND instead of the stiffness Weber fraction as the threshold
+    "force_jnd": NO_THRESHOLD + _entry("ego.human.force_jnd", dist='"fixed"', value=0.07),
     # a guidance design beyond the seed (docs/guidance.md): the brake guided too
     "brake100": [BRAKE_GUIDANCE],
     "brake100_none": [
@@ -74,6 +78,7 @@ LABELS = {
     "no_coast": "default, no coasting",
     "uniform_compliance": "default, compliance U(0, 1)",
     "no_force_task": "default, no force task",
+    "force_jnd": "default, force JND 7 % for the Weber fraction",
     "brake100": "brake guidance 100 N/rad",
     "brake100_none": "brake guidance, no mechanisms",
 }

@@ -201,3 +201,50 @@ def test_an_entry_on_its_own_stream_leaves_the_other_draws_as_they_were():
             assert 0.3 <= b[key] <= 0.4
             others_equal.append(all(a[k] == b[k] for k in a if k != key))
         assert all(others_equal) if same else not all(others_equal)
+
+
+def test_the_force_task_foot_by_hand():
+    """The foot's push with the admittance scaled (driver.foot), and the pedal it holds at
+    rest on the seed's haptic accelerator (control.shared.render, pedal.dynamics.pedal_step).
+
+    Command φ = 0.2 rad, ideal 0.05 rad, K = 100 N/rad, F0 = 10 N, K_h = 300 N/rad²: at rest
+    F0 + K·φ + k·φ = F0 + (K + K_h·(θ − θ_id))·θ + k·θ, i.e. K_h·θ² + (K + k − K_h·θ_id)·θ
+    − (K + k)·φ = 0. Position task, K_f = 400 N/rad: 300θ² + 485θ − 100 = 0, θ = 0.18502 rad;
+    force task (400/40 = 10 N/rad): 300θ² + 95θ − 22 = 0, θ = 0.15536 rad."""
+    import jax
+    import jax.numpy as jnp
+
+    from phantomjam.control.shared import HAPTIC, Guidance, render
+    from phantomjam.driver.foot import accel_admittance, push
+    from phantomjam.pedal.dynamics import pedal_step
+
+    sc = load_scenario(
+        overrides=[
+            "ego.human.foot_stiffness_npr=400",
+            "ego.human.foot_damping_nspr=5",
+            "ego.human.haptic_force_task=true",
+        ]  # fmt: skip
+    )
+    p = params_of(sc)
+    fp, cp = p.foot, p.rig.controller
+    assert float(accel_admittance(fp, jnp.bool_(True))) == pytest.approx(1 / 40)
+    assert float(accel_admittance(fp, jnp.bool_(False))) == 1.0
+    f = push(fp, PEDAL, jnp.bool_(True), 0.2, 1 / 40)
+    # F0 + K·φ + (K_f/40)·φ = 10 + 20 + 10·0.2 = 32 N; k = 10 N/rad, b = 5/40 N·s/rad
+    assert [float(x) for x in f] == pytest.approx([32.0, 10.0, 0.125])
+    g = Guidance(jnp.float32(7.0), jnp.float32(0.05 / 0.3), jnp.float32(0.0))
+
+    def rest(admittance):
+        def sub(_, s):
+            th, w = s
+            out = render(cp, g, th, w, 0.0, 0.0, HAPTIC)
+            foot = push(fp, PEDAL, jnp.bool_(True), 0.2, admittance)
+            return pedal_step(PEDAL, th, w, foot.force_n, out.accel_elastic_n
+                              + foot.stiffness_npr * th, out.accel_tangent_npr
+                              + foot.stiffness_npr, out.accel_damping_nspr + foot.damping_nspr,
+                              0.001)  # fmt: skip
+
+        return float(jax.lax.fori_loop(0, 5000, sub, (jnp.float32(0.2), jnp.float32(0.0)))[0])
+
+    assert rest(1.0) == pytest.approx(0.18502, abs=2e-4)
+    assert rest(1 / 40) == pytest.approx(0.15536, abs=2e-4)
