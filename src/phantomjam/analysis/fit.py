@@ -266,7 +266,8 @@ def _solver(model: str, anticipates: bool, free_accel: bool, iterations: int):
             s = s - k * dt * (vj - vlj)
         f = fixed[index]
         a = theta[1] if free_accel else f[:, 6]
-        cf = CarFollowing(v0=f[:, 0], T=theta[0], a=a, b=f[:, 1], s0=f[:, 2], delta=f[:, 3],
+        cf = CarFollowing(desired_speed_mps=f[:, 0], time_headway_s=theta[0], max_accel_mps2=a,
+                          comfort_decel_mps2=f[:, 1], min_gap_m=f[:, 2], delta=f[:, 3],
                           coolness=f[:, 4])  # fmt: skip
         return jnp.maximum(accel(model, s, vj, vlj, alj, cf), -f[:, 5]) - intent
 

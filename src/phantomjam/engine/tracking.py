@@ -45,7 +45,7 @@ def track(
             t_new,
             session.control_regained_s,
         )
-        end = jnp.minimum(regained + params.ego_control.end_after_control_s, session.end_s)
+        end = jnp.minimum(regained + params.session.end_after_control_s, session.end_s)
     else:  # no controller, no failure: the session runs to its duration
         regained, end = session.control_regained_s, session.end_s
     takeover = jnp.where(
@@ -55,7 +55,7 @@ def track(
     first_collision = jnp.where(
         jnp.isinf(session.first_collision_s) & hit.any(), t_new, session.first_collision_s
     )
-    standing = (traffic.speed_mps < params.standstill_mps).any() & running
+    standing = (traffic.speed_mps < params.session.standstill_mps).any() & running
     return SessionState(
         control_regained_s=regained,
         takeover_s=takeover,
