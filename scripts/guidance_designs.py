@@ -1,7 +1,7 @@
 """Guidance designs beyond the seed's (docs/guidance.md): which let a human-like driver dissolve
 the jam, at what cost in comfort.
 
-    python scripts/guidance_designs.py [--participants 6] [--designs seed force100 ...]
+    python scripts/guidance_designs.py [--participants 12] [--designs seed force100 ...]
 
 For each design (a set of ``ego.controller`` fields, the seed's design the first) three drivers,
 in the haptic condition, on the first participants of the default study:
@@ -67,6 +67,7 @@ DESIGNS: dict[str, tuple[str, dict]] = {
         "seed stiffness + force feedback 100/100 N/rad",
         {C + "haptic_force_release_npr": 100.0, C + "haptic_force_press_npr": 100.0},
     ),
+    "brake30": ("seed + brake guidance 30 N/rad", {C + "brake_guidance_npr": 30.0}),
     "brake100": ("seed + brake guidance 100 N/rad", {C + "brake_guidance_npr": 100.0}),
     "force100_brake100": (
         "force feedback 100/100 N/rad + brake guidance 100 N/rad",
@@ -123,7 +124,7 @@ def comfort(r) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--participants", type=int, default=6)
+    ap.add_argument("--participants", type=int, default=12)
     ap.add_argument("--designs", nargs="+", default=list(DESIGNS), choices=list(DESIGNS))
     args = ap.parse_args()
     cfg = load_study_config(participants=args.participants, allow_unbalanced=True)
