@@ -5,9 +5,11 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from phantomjam.engine.state import run_key
 from phantomjam.engine.step import noise_draws, threefry2x32
 
 
@@ -50,3 +52,10 @@ def test_noise_draws_do_not_depend_on_grouping():
     whole = noise_draws(key_data, jnp.arange(64), 21)
     parts = [noise_draws(key_data, jnp.arange(i, i + 16), 21) for i in range(0, 64, 16)]
     np.testing.assert_array_equal(np.asarray(whole), np.concatenate(parts))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 12345, 2**31 - 1])
+def test_the_run_key_built_on_the_host_is_jaxs_key(seed):
+    want = np.asarray(jax.random.key_data(jax.random.key(seed)))
+    np.testing.assert_array_equal(run_key(seed), want)
+    assert run_key(seed).dtype == want.dtype

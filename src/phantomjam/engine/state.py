@@ -55,7 +55,32 @@ class State(NamedTuple):
 # preparing a batch of 1024 sessions spent ≈ 1 s on them (docs/performance.md).
 _gaps = jax.jit(kinematics.gaps)
 _resistance = jax.jit(resistance)
-_key_data = jax.jit(lambda seed: jax.random.key_data(jax.random.key(seed)))
+
+
+def run_key(seed: int) -> np.ndarray:
+    """The run's PRNG key data, ``jax.random.key_data(jax.random.key(seed))`` for JAX's default
+    threefry key, built on the host: a seed 0 ≤ s < 2³¹ is the key (0, s) (the seed's high and
+    low 32-bit words; tests/test_engine_noise.py checks it against jax.random)."""
+    if not 0 <= seed < 2**31:
+        raise ValueError(f"seed = {seed} (allowed: 0 ≤ seed < 2³¹)")
+    return np.array([0, seed], dtype=np.uint32)
+
+
+def _unseeded(scenario: Scenario) -> Scenario:
+    """The scenario with seed 0: the cache key of what does not depend on the seed."""
+    return scenario.model_copy(update={"seed": 0})
+
+
+@functools.lru_cache(maxsize=256)
+def _cached(fn, unseeded: Scenario):
+    return fn(unseeded)
+
+
+def _seed_free(fn, scenario: Scenario):
+    """``fn(scenario)`` for an ``fn`` that does not depend on the seed, computed once per
+    scenario up to the seed (a batch of seeds prepares it once); a copy, so no caller shares
+    arrays with another."""
+    return jax.tree.map(np.copy, _cached(fn, _unseeded(scenario)))
 
 
 def _f32(x) -> np.ndarray:
@@ -87,6 +112,12 @@ def initial_positions(scenario: Scenario) -> np.ndarray:
 
 
 def traffic_init(scenario: Scenario) -> TrafficState:
+    if scenario.initial.layout == "packed":  # the packed start does not depend on the seed
+        return _seed_free(_traffic_init, scenario)
+    return _traffic_init(scenario)
+
+
+def _traffic_init(scenario: Scenario) -> TrafficState:
     n, f32 = scenario.ring.vehicles, np.float32
     pos = initial_positions(scenario).astype(f32)
     length = f32(scenario.ring.length_m)
@@ -101,6 +132,10 @@ def traffic_init(scenario: Scenario) -> TrafficState:
 
 
 def car_init(scenario: Scenario) -> CarState:
+    return _seed_free(_car_init, scenario)
+
+
+def _car_init(scenario: Scenario) -> CarState:
     # Steady cruise at the initial speed: the powertrain balances the resistances.
     speed = np.float32(scenario.initial.speed_mps)
     return CarState(drive_force_n=_f32(_resistance(vehicle_params(scenario), speed)))
@@ -145,7 +180,7 @@ def initial_state(scenario: Scenario, structure: Structure) -> State:
     traffic = traffic_init(scenario)
     return State(
         step=np.asarray(0, dtype=np.int32),
-        key=np.asarray(_key_data(np.int32(scenario.seed))),
+        key=run_key(scenario.seed),
         traffic=traffic,
         car=car_init(scenario),
         rig=rig_init(),
