@@ -11,8 +11,9 @@ figure); ``steady`` counts the sessions of the chunks finished after the first o
 between the first and the last file (the rate a long sweep runs at).
 
 Gymnasium: ``phantomjam/Ring-v0`` with its defaults (pedal action, one 0.1 s traffic step per
-``env.step``), random actions, ``--gym-steps`` calls after a warm-up; the vector env: 1024 rings
-of the same task, ``env.step`` of all of them jitted.
+``env.step``), random actions, ``--gym-steps`` calls after a warm-up, per wall second and per
+CPU second of the process (the latter is what a step costs when other jobs share the machine);
+the vector env: 1024 rings of the same task, ``env.step`` of all of them jitted.
 """
 
 from __future__ import annotations
@@ -60,13 +61,15 @@ def gym_rate(steps: int) -> dict:
     for a in actions[:200]:  # warm-up: compilation
         env.step(a)
     env.reset(seed=1)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
     wall = time.perf_counter() - start
-    return {"gym_steps_per_s": steps / wall}
+    cpu = time.process_time() - cpu
+    # CPU seconds of this process (every thread): what a step costs, whatever else runs
+    return {"gym_steps_per_s": steps / wall, "gym_steps_per_cpu_s": steps / cpu}
 
 
 def vector_rate(rings: int, calls: int) -> dict:
