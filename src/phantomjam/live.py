@@ -109,7 +109,90 @@ class Frame:
                 return None
             return x
 
-        return {f.name: plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        return {name: plain(getattr(self, name)) for name in FRAME_FIELDS}
+
+    @classmethod
+    def _of_row(cls, row: np.ndarray, layout: _RowLayout, step: int, time_s: float) -> Frame:
+        """The Frame of a tick's row, read lazily: each field is read from the row the first
+        time it is asked for, and kept (a tick builds no arrays or floats nobody reads)."""
+        frame = object.__new__(cls)
+        frame.__dict__.update(_row=row, _layout=layout, step=step, time_s=time_s)
+        return frame
+
+    def __getattr__(self, name: str):
+        # only reached for a field of a lazily built Frame not read yet
+        d = self.__dict__
+        if "_row" not in d or name not in _FIELD_SET:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = d["_layout"].read(name, d["_row"])
+        d[name] = value
+        return value
+
+
+FRAME_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Frame))
+_FIELD_SET = frozenset(FRAME_FIELDS)
+# Frame fields read from the ego signals and the extra values, by their name there
+_FROM_EGO = {
+    "accel_pedal": "accel_pedal",
+    "brake_pedal": "brake_pedal",
+    "drive_force_n": "drive_force_n",
+    "v_cmd_mps": "v_cmd_mps",
+    "accel_pedal_ideal": "accel_pedal_ideal",
+    "brake_pedal_ideal": "brake_pedal_ideal",
+    "accel_pedal_stiffness_npr": "accel_pedal_stiffness",
+    "accel_pedal_force_n": "accel_pedal_force_n",
+    "brake_pedal_force_n": "brake_pedal_force_n",
+    "failure_active": "failure_active",
+    "driver_in_control": "driver_in_control",
+}
+_FROM_EXTRA = (
+    "done",
+    "collision",
+    "servo_active",
+    "accel_pedal_ideal_rad",
+    "brake_pedal_ideal_rad",
+    "brake_pedal_stiffness_npr",
+)
+_BOOL_FIELDS = frozenset(
+    name for name, f in zip(FRAME_FIELDS, dataclasses.fields(Frame), strict=True)
+    if f.type in ("bool", bool)
+)  # fmt: skip
+
+
+class _RowLayout:
+    """Where a session's Frame fields lie in a tick's row (see :func:`_observe`)."""
+
+    def __init__(self, vehicles: int, substeps: int, origin_m: np.ndarray, length_m: float):
+        e = len(_TRAFFIC) * vehicles
+        s = e + len(_EGO)
+        x = s + 2 * substeps
+        self.vehicles, self.ego, self.substeps, self.extra = vehicles, e, s, x
+        self.origin_m, self.length_m = origin_m, length_m
+        self.scalars = {name: e + _EGO.index(sig) for name, sig in _FROM_EGO.items()}
+        self.scalars.update({name: x + _EXTRA.index(name) for name in _FROM_EXTRA})
+        self.scalars.update(ego_speed_mps=2 * vehicles, ego_gap_m=4 * vehicles)
+
+    def traffic(self, row: np.ndarray) -> np.ndarray:
+        t = row[: self.ego].reshape(len(_TRAFFIC), self.vehicles)
+        t.flags.writeable = False  # views of the session's table: read-only
+        return t
+
+    def read(self, name: str, row: np.ndarray):
+        i = self.scalars.get(name)
+        if i is not None:
+            return bool(row[i]) if name in _BOOL_FIELDS else float(row[i])
+        t = self.traffic(row)
+        if name == "odometer_m":
+            return t[1].astype(np.float64) * self.length_m + t[0] - self.origin_m
+        return t[_TRAFFIC.index(_FRAME_TRAFFIC[name])]
+
+
+_FRAME_TRAFFIC = {
+    "position_m": "position_m",
+    "speed_mps": "speed_mps",
+    "accel_mps2": "accel_mps2",
+    "gap_m": "gap_m",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,8 +269,7 @@ def _compiled(structure: Structure, params_packing: Packing, state_packing: Pack
                                 buffers), None  # fmt: skip
 
         rows = len(_TRAFFIC) * structure.vehicles + len(_EGO) + 2 * n + len(_EXTRA)
-        dtype = param_buffers[params_packing.dtypes.index("float32")].dtype
-        (buffers, row), _ = jax.lax.scan(body, (state_buffers, jnp.zeros(rows, dtype)),
+        (buffers, row), _ = jax.lax.scan(body, (state_buffers, jnp.zeros(rows, jnp.float32)),
                                          jnp.arange(2))  # fmt: skip
         return buffers, row
 
@@ -259,6 +341,10 @@ class LiveSession:
         self._params = jax.device_put(self._params_packing.pack(tree))
         self._state = jax.device_put(self._state_packing.pack(state))
         self._origin_m = np.asarray(state.traffic.position_m, dtype=np.float64)
+        self._dt_s = sc.time.dt_s
+        self._row_layout = _RowLayout(
+            self.structure.vehicles, self._substeps, self._origin_m, sc.ring.length_m
+        )
         first = np.asarray(observe(self._params, self._state))
         # the reset's observation, then one row per tick, in a table grown by doubling (one
         # object, not one per tick: fewer objects for the garbage collector to walk)
@@ -295,6 +381,10 @@ class LiveSession:
         return self._count - 1
 
     def _positions(self, x, name: str):
+        if isinstance(x, float | int):  # one value, held (the common case: no array made)
+            if math.isfinite(x):
+                return x
+            raise ValueError(f"{name}: pedal positions must be finite numbers in [0, 1]")
         a = np.asarray(x, dtype=np.float32)
         if a.ndim == 1 and a.shape[0] != self._substeps:
             raise ValueError(
@@ -315,41 +405,7 @@ class LiveSession:
         return v, e, e + len(_EGO), e + len(_EGO) + 2 * n
 
     def _frame_of(self, row: np.ndarray) -> Frame:
-        v, e, s, x = self._layout()
-        t = row[: len(_TRAFFIC) * v].reshape(len(_TRAFFIC), v)
-        t.flags.writeable = False  # views of the session's table: read-only
-        ego = dict(zip(_EGO, row[e:s].tolist(), strict=True))
-        extra = dict(zip(_EXTRA, row[x:].tolist(), strict=True))
-        length = self.scenario.ring.length_m
-        odometer = t[1].astype(np.float64) * length + t[0] - self._origin_m
-        return Frame(
-            step=self.ticks,
-            time_s=self.ticks * self.scenario.time.dt_s,
-            done=bool(extra["done"]),
-            position_m=t[0],
-            odometer_m=odometer,
-            speed_mps=t[2],
-            accel_mps2=t[3],
-            gap_m=t[4],
-            ego_speed_mps=float(t[2, 0]),
-            ego_gap_m=float(t[4, 0]),
-            accel_pedal=ego["accel_pedal"],
-            brake_pedal=ego["brake_pedal"],
-            drive_force_n=ego["drive_force_n"],
-            v_cmd_mps=ego["v_cmd_mps"],
-            accel_pedal_ideal=ego["accel_pedal_ideal"],
-            brake_pedal_ideal=ego["brake_pedal_ideal"],
-            accel_pedal_stiffness_npr=ego["accel_pedal_stiffness"],
-            accel_pedal_force_n=ego["accel_pedal_force_n"],
-            accel_pedal_ideal_rad=extra["accel_pedal_ideal_rad"],
-            brake_pedal_stiffness_npr=extra["brake_pedal_stiffness_npr"],
-            brake_pedal_force_n=ego["brake_pedal_force_n"],
-            brake_pedal_ideal_rad=extra["brake_pedal_ideal_rad"],
-            servo_active=bool(extra["servo_active"]),
-            failure_active=bool(ego["failure_active"]),
-            driver_in_control=bool(ego["driver_in_control"]),
-            collision=bool(extra["collision"]),
-        )
+        return Frame._of_row(row, self._row_layout, self.ticks, self.ticks * self._dt_s)
 
     def _table(self) -> np.ndarray:
         return self._buffer[: self._count]
