@@ -5,9 +5,10 @@ When the driver intends to press a pedal, the foot pushes with the force the nor
 at the command angle φ, F0 + K·φ, plus a neuromuscular spring-damper K_f·(φ − θ) − b_f·θ̇ around
 it; otherwise it is off that pedal. φ follows the intended angle through a first-order lag (the
 neural delay, ``ego.human.neural_lag_s``), exact over a substep. A stiff foot (high K_f) holds
-its angle against the haptic force; a relaxed one yields. The foot gives the pedal its force as
-a :class:`phantomjam.signals.FootForce` (the K_f·θ and b_f·θ̇ parts go to the pedal's implicit
-integrator, phantomjam.pedal.dynamics.pedal_step).
+its angle against the haptic force; a relaxed one yields; a force-task foot in haptic
+(:func:`accel_admittance`) keeps its push and lets the guided accelerator give. The foot gives
+the pedal its force as a :class:`phantomjam.signals.FootForce` (the K_f·θ and b_f·θ̇ parts go to
+the pedal's implicit integrator, phantomjam.pedal.dynamics.pedal_step).
 
 What the driver intends over a traffic step comes from the policy (:func:`foot_intent`): the
 intended positions, and whether the foot is on each pedal at all (in ``automated`` the feet are
@@ -33,6 +34,8 @@ class FootParams(NamedTuple):
     foot_stiffness_npr: Array  # K_f
     foot_damping_nspr: Array  # b_f
     neural_lag_s: Array  # the command's first-order lag (0: none)
+    haptic_force_task: Array  # 1.0: in haptic the foot on the accelerator holds a force
+    force_task_admittance_ratio: Array  # a force task's admittance over a position task's
 
 
 class FootState(NamedTuple):
@@ -84,14 +87,26 @@ def command_step(
     )
 
 
-def push(p: FootParams, pedal: PedalParams, on, command_rad) -> FootForce:
+def accel_admittance(p: FootParams, guided):
+    """The accelerator foot's admittance relative to a position task's: a force-task foot
+    (``haptic_force_task``) on a pedal that guides (``guided``: the haptic condition with a
+    haptic gain) keeps its push and lets the pedal give, its stiffness and damping divided by
+    the admittance ratio (Abbink, Mulder & van der Helm 2011: up to 40× below 0.5 Hz);
+    otherwise 1. A haptic pedal without guidance is the manual one, and the foot holds its
+    position as there."""
+    yields = guided & (p.haptic_force_task > 0.5)
+    return jnp.where(yields, 1.0 / p.force_task_admittance_ratio, 1.0)
+
+
+def push(p: FootParams, pedal: PedalParams, on, command_rad, admittance=1.0) -> FootForce:
     """The foot on one pedal (0 when off): the force the normal pedal needs at the command
-    angle, F0 + K·φ, plus the foot's spring-damper around it, K_f·(φ − θ) − b_f·θ̇."""
-    k_f = jnp.where(on, p.foot_stiffness_npr, 0.0)
+    angle, F0 + K·φ, plus the foot's spring-damper around it, K_f·(φ − θ) − b_f·θ̇, both
+    scaled by ``admittance`` (1: a position task)."""
+    k_f = jnp.where(on, p.foot_stiffness_npr * admittance, 0.0)
     force = (
         jnp.where(on, pedal.preload_n + pedal.stiffness_npr * command_rad, 0.0) + k_f * command_rad
     )
-    return FootForce(force, k_f, jnp.where(on, p.foot_damping_nspr, 0.0))
+    return FootForce(force, k_f, jnp.where(on, p.foot_damping_nspr * admittance, 0.0))
 
 
 def foot_step(
@@ -102,12 +117,14 @@ def foot_step(
     intent: FootIntent,
     adaptation_rad,
     h,
+    accel_admittance=1.0,
 ) -> tuple[FootState, FootForces]:
     """One substep of the foot: its command lags on (:func:`command_step`), then it pushes on
-    each pedal it is on (:func:`push`)."""
+    each pedal it is on (:func:`push`; on the accelerator with ``accel_admittance``, see
+    :func:`accel_admittance`)."""
     foot = command_step(p, accel, foot, intent, adaptation_rad, h)
     forces = FootForces(
-        push(p, accel, intent.on_accel, foot.accel_command_rad),
+        push(p, accel, intent.on_accel, foot.accel_command_rad, accel_admittance),
         push(p, brake, intent.on_brake, foot.brake_command_rad),
     )
     return foot, forces

@@ -49,9 +49,9 @@ from phantomjam.control.rig import (
     rig_mode,
     rig_step,
 )
-from phantomjam.control.shared import ControllerState
+from phantomjam.control.shared import HAPTIC, ControllerState, guides_accelerator
 from phantomjam.driver.compliance import ComplianceState, compliance_step
-from phantomjam.driver.foot import FootState, foot_intent, foot_step
+from phantomjam.driver.foot import FootState, accel_admittance, foot_intent, foot_step
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import DriverState, State
 from phantomjam.signals import EgoInputs, EgoSensors, EgoSignals, PedalAngles
@@ -205,10 +205,16 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         accel_p, brake_p, intent, mode.driver_in_control, state.driver.compliance.adaptation_rad
     )
 
+    # a force-task foot gives way on the guided accelerator (driver.foot.accel_admittance)
+    admittance = accel_admittance(
+        params.foot, (mode.condition == HAPTIC) & guides_accelerator(rp.controller)
+    )
+
     def sub(i, c: _ActiveCarry) -> _ActiveCarry:
         foot, feet = foot_step(
-            params.foot, accel_p, brake_p, c.foot, wants, c.compliance.adaptation_rad, h
-        )
+            params.foot, accel_p, brake_p, c.foot, wants, c.compliance.adaptation_rad, h,
+            admittance,
+        )  # fmt: skip
         sensors = _sensors(params, held, i * h, c.car)
         loaders, controller, felt = rig_step(
             rp,
