@@ -7,7 +7,8 @@ phantomjam.driver.human). A compliant driver lets the force they feel on the acc
 what the normal pedal gives at its angle and rate (the guidance) move their intention,
 dδ/dt = −(c·ΔF/K + (1 − c)·δ)/τ_c — c = 0 ignores it, c = 1 follows it until it vanishes (at
 the ideal angle); off the accelerator nothing guides, and δ fades to 0 with the memory time τ_m
-(``compliance_memory_s``). ΔF = 0 in manual, so manual drivers are unchanged.
+(``compliance_memory_s``). ΔF = 0 in manual, so manual drivers are unchanged. Only the part of
+ΔF above the driver's perceptual threshold moves δ (phantomjam.driver.perception).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from phantomjam.arrays import Array
+from phantomjam.driver.perception import felt_guidance_n
 from phantomjam.pedal.dynamics import PedalParams, elastic_force
 
 
@@ -26,6 +28,8 @@ class ComplianceParams(NamedTuple):
     compliance: Array  # c ∈ [0, 1]
     compliance_time_s: Array  # τ_c
     compliance_memory_s: Array  # τ_m
+    stiffness_weber: Array  # perceptual thresholds on the felt guidance (driver.perception)
+    force_jnd: Array
 
 
 class ComplianceState(NamedTuple):
@@ -56,7 +60,8 @@ def compliance_step(
     change = jnp.where(
         on_accel,
         h / p.compliance_time_s
-        * (per_newton * guidance_felt(accel, felt_n, angle_rad, rate_rps)
+        * (per_newton * felt_guidance_n(accel, guidance_felt(accel, felt_n, angle_rad, rate_rps),
+                                        angle_rad, p.stiffness_weber, p.force_jnd)
            + (1.0 - p.compliance) * delta),
         h / p.compliance_memory_s * delta,
     )  # fmt: skip
