@@ -188,3 +188,26 @@ def test_bad_inputs_name_what_is_wrong():
         simulate(measured)
     with pytest.raises(ConfigError, match="a batch runs the virtual participants"):
         simulate_batch([measured])
+
+
+def test_a_frame_reads_its_own_tick_whenever_it_is_read():
+    """A Frame is read from its tick's row when a field is first asked for: read after a
+    thousand later ticks (the session's table has grown meanwhile) and after a reset, it still
+    holds its own tick's values — the recording's — and reading again gives the same."""
+    live = LiveSession(scenario("haptic", "measured", "time.duration_s=120"))
+    live.reset()
+    first = live.tick(0.2, 0.0)
+    for k in range(1100):
+        live.tick(0.2 + 0.1 * np.sin(k / 50.0), 0.0)
+    rec = live.recording()
+    live.reset(seed=3)
+    live.tick(0.5, 0.0)
+    assert first.step == 1 and first.time_s == pytest.approx(0.1)
+    assert first.accel_pedal == pytest.approx(0.2) and not first.done
+    assert first.accel_pedal_force_n == rec.ego["accel_pedal_force_n"][0]
+    assert first.v_cmd_mps == rec.ego["v_cmd_mps"][0]
+    assert first.ego_speed_mps == first.speed_mps[0] == rec.ego["speed_mps"][1]
+    assert first.to_dict() == first.to_dict()
+    assert not first.position_m.flags.writeable
+    with pytest.raises(AttributeError):
+        _ = first.no_such_field

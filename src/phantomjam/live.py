@@ -19,7 +19,8 @@ The tick is compiled once per structure (shapes and model choices; not the sessi
 ``Structure.per_step``) and kept: parameters and
 state live on the device as a few packed buffers (phantomjam.engine.packed), the state's
 donated and replaced each tick, so nothing recompiles between ticks or sessions (a reset with
-another seed included) and a call passes eight arrays.
+another seed included) and a call passes three arrays (parameters, state, pedal inputs) and
+gets two back (the state and one row: the Frame is read from it lazily).
 """
 
 from __future__ import annotations

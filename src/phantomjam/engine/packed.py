@@ -28,7 +28,8 @@ def _in_words(dtype: str) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class Packing:
-    """How a pytree of arrays lies in one flat buffer per dtype (hashable: a compile key)."""
+    """How a pytree of arrays lies in one buffer of 32-bit words (and one per other dtype;
+    hashable: a compile key)."""
 
     treedef: Any
     dtypes: tuple[str, ...]  # the buffers' dtypes: "uint32" (the words) first, then any other
