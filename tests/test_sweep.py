@@ -265,3 +265,15 @@ def test_a_cut_beyond_the_window_found_by_running_is_a_refusal_not_a_fault(tmp_p
     got = run_chunk_or_refuse(spec, chunks(spec)[0])
     assert isinstance(got, Refused)
     assert "the automatic transient cut, 40 s" in got.reason and "[0, 30 s)" in got.reason
+
+
+def test_the_sweep_command_stops_at_a_refused_chunk_with_one_line(tmp_path):
+    """The same spec through `phantomjam sweep` on a 1-worker LocalCluster: exit 2, one line."""
+    path = _write(tmp_path, STUDY_SPEC, STUDY.format(round_to=20))
+    out = tmp_path / "o"
+    res = CliRunner().invoke(app, ["sweep", str(path), "--out", str(out), "--workers", "1",
+                                   "--no-progress"])  # fmt: skip
+    assert res.exit_code == 2, res.output
+    lines = [x for x in res.output.splitlines() if x.strip()]
+    assert len(lines) == 1 and "the automatic transient cut, 40 s" in lines[0], res.output
+    assert not list((out / "results").glob("*.parquet"))
