@@ -64,12 +64,15 @@ def rig_mode(p: RigParams, taken_over, takeover) -> RigMode:
     )
 
 
-def positions(p: RigParams, loaders: PedalAngles) -> tuple[Array, Array]:
-    """The pedal positions θ/θ_max (0–1) the car gets."""
+def per_rad(p: RigParams) -> tuple[Array, Array]:
+    """1/θ_max of each pedal (computed once per traffic step, for :func:`positions`)."""
     acc, brk = p.controller.accel_pedal, p.controller.brake_pedal
-    return loaders.accel_rad * (1.0 / acc.max_angle_rad), loaders.brake_rad * (
-        1.0 / brk.max_angle_rad
-    )
+    return 1.0 / acc.max_angle_rad, 1.0 / brk.max_angle_rad
+
+
+def positions(loaders: PedalAngles, per_rad: tuple[Array, Array]) -> tuple[Array, Array]:
+    """The pedal positions θ/θ_max (0–1) the car gets, given :func:`per_rad`."""
+    return loaders.accel_rad * per_rad[0], loaders.brake_rad * per_rad[1]
 
 
 def rendered(p: RigParams, controller: ControllerState, loaders: PedalAngles, condition):

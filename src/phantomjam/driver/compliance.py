@@ -43,6 +43,23 @@ def guidance_felt(accel: PedalParams, felt_n, angle_rad, rate_rps):
     return felt_n - (elastic_force(accel, angle_rad) + accel.damping_nspr * rate_rps)
 
 
+class ComplianceGains(NamedTuple):
+    """The compliance's coefficients for a substep h, computed once per traffic step
+    (:func:`compliance_gains`) rather than in every substep."""
+
+    adapt: Array  # h/τ_c
+    forget: Array  # h/τ_m
+    per_newton: Array  # c/K [1/N·rad]: a felt force as an accelerator angle
+
+
+def compliance_gains(p: ComplianceParams, accel: PedalParams, h) -> ComplianceGains:
+    return ComplianceGains(
+        h / p.compliance_time_s,
+        h / p.compliance_memory_s,
+        p.compliance / jnp.maximum(accel.stiffness_npr, 1e-6),
+    )
+
+
 def compliance_step(
     p: ComplianceParams,
     accel: PedalParams,
@@ -51,18 +68,18 @@ def compliance_step(
     felt_n,
     angle_rad,
     rate_rps,
-    h,
+    gains: ComplianceGains,
 ) -> ComplianceState:
-    """δ after a substep h, given the force the accelerator's loader rendered at the substep's
+    """δ after a substep, given the force the accelerator's loader rendered at the substep's
     start (``felt_n``) at its angle and rate then, and whether the foot is on it."""
     delta = state.adaptation_rad
-    per_newton = p.compliance / jnp.maximum(accel.stiffness_npr, 1e-6)
+    per_newton = gains.per_newton
     change = jnp.where(
         on_accel,
-        h / p.compliance_time_s
+        gains.adapt
         * (per_newton * felt_guidance_n(accel, guidance_felt(accel, felt_n, angle_rad, rate_rps),
                                         angle_rad, p.stiffness_weber, p.force_jnd)
            + (1.0 - p.compliance) * delta),
-        h / p.compliance_memory_s * delta,
+        gains.forget * delta,
     )  # fmt: skip
     return ComplianceState(jnp.clip(delta - change, -accel.max_angle_rad, accel.max_angle_rad))

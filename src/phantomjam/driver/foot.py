@@ -70,14 +70,30 @@ def foot_intent(
     )  # fmt: skip
 
 
+class FootGains(NamedTuple):
+    """The foot's coefficients for a substep h, computed once per traffic step
+    (:func:`foot_gains`) rather than in every substep."""
+
+    keep: Array  # exp(−h/τ_n): what the command keeps of its distance to the target (0: no lag)
+
+
+def foot_gains(p: FootParams, h) -> FootGains:
+    lag = p.neural_lag_s
+    return FootGains(jnp.where(lag > 0.0, jnp.exp(-h / jnp.maximum(lag, 1e-9)), 0.0))
+
+
 def command_step(
-    p: FootParams, accel: PedalParams, foot: FootState, intent: FootIntent, adaptation_rad, h
+    p: FootParams,
+    accel: PedalParams,
+    foot: FootState,
+    intent: FootIntent,
+    adaptation_rad,
+    gains: FootGains,
 ) -> FootState:
-    """The neural lag of the foot's command over a substep h (exact; none at
+    """The neural lag of the foot's command over a substep (exact; none at
     ``neural_lag_s`` = 0), toward the intended angles, the accelerator's shifted by what the
     driver has learnt since the step's start (``adaptation_rad`` − ``intent.adaptation_rad``)."""
-    lag = p.neural_lag_s
-    keep = jnp.where(lag > 0.0, jnp.exp(-h / jnp.maximum(lag, 1e-9)), 0.0)
+    keep = gains.keep
     target = jnp.clip(
         intent.accel_rad + adaptation_rad - intent.adaptation_rad, 0.0, accel.max_angle_rad
     )
@@ -116,13 +132,13 @@ def foot_step(
     foot: FootState,
     intent: FootIntent,
     adaptation_rad,
-    h,
+    gains: FootGains,
     accel_admittance=1.0,
 ) -> tuple[FootState, FootForces]:
     """One substep of the foot: its command lags on (:func:`command_step`), then it pushes on
     each pedal it is on (:func:`push`; on the accelerator with ``accel_admittance``, see
     :func:`accel_admittance`)."""
-    foot = command_step(p, accel, foot, intent, adaptation_rad, h)
+    foot = command_step(p, accel, foot, intent, adaptation_rad, gains)
     forces = FootForces(
         push(p, accel, intent.on_accel, foot.accel_command_rad, accel_admittance),
         push(p, brake, intent.on_brake, foot.brake_command_rad),

@@ -44,14 +44,21 @@ from phantomjam.control.rig import (
     angles_of,
     controller_step,
     measured_angles,
+    per_rad,
     positions,
     rendered,
     rig_mode,
     rig_step,
 )
 from phantomjam.control.shared import HAPTIC, ControllerState, guides_accelerator
-from phantomjam.driver.compliance import ComplianceState, compliance_step
-from phantomjam.driver.foot import FootState, accel_admittance, foot_intent, foot_step
+from phantomjam.driver.compliance import ComplianceState, compliance_gains, compliance_step
+from phantomjam.driver.foot import (
+    FootState,
+    accel_admittance,
+    foot_gains,
+    foot_intent,
+    foot_step,
+)
 from phantomjam.engine.params import Params, Structure
 from phantomjam.engine.state import DriverState, State
 from phantomjam.signals import EgoInputs, EgoSensors, EgoSignals, PedalAngles
@@ -210,9 +217,14 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
         params.foot, (mode.condition == HAPTIC) & guides_accelerator(rp.controller)
     )
 
+    # the sub-systems' coefficients for a substep, once per traffic step
+    foot_k = foot_gains(params.foot, h)
+    compliance_k = compliance_gains(params.compliance, accel_p, h)
+    to_position = per_rad(rp)
+
     def sub(i, c: _ActiveCarry) -> _ActiveCarry:
         foot, feet = foot_step(
-            params.foot, accel_p, brake_p, c.foot, wants, c.compliance.adaptation_rad, h,
+            params.foot, accel_p, brake_p, c.foot, wants, c.compliance.adaptation_rad, foot_k,
             admittance,
         )  # fmt: skip
         sensors = _sensors(params, held, i * h, c.car)
@@ -234,9 +246,9 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
             felt.accel_n,
             c.loaders.accel_rad,
             c.loaders.accel_rps,
-            h,
+            compliance_k,
         )
-        accel, brake = positions(rp, loaders)
+        accel, brake = positions(loaders, to_position)
         car = car_substep(vp, c.car, accel, brake, h)
         return _ActiveCarry(
             car,
