@@ -297,7 +297,7 @@ def fit(
             r, h = p["reaction_time_s"], p["time_headway_s"]
             typer.echo(
                 f"reaction time {r['estimate']:.2f} s, time headway {h['estimate']:.2f} s"
-                f" (from {len(result['runs'])} drives)"
+                f" (from {len(result['runs'])} drive{'s' if len(result['runs']) != 1 else ''})"
             )
             what = f"{len(result['runs'])} drives"
         write_json(out, result)
