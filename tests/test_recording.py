@@ -2,13 +2,18 @@
 
 import json
 
+import hypothesis.extra.numpy as hnp
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from phantomjam import Recording, RecordingError, load_scenario, simulate
 from phantomjam.cli import app
+from phantomjam.io import _arrow_array
 
 
 @pytest.fixture(scope="module")
@@ -95,3 +100,16 @@ def test_cli_simulate_and_plot(tmp_path):
     assert r.exit_code == 0, r.output
     for name in ("space_time.png", "ego.png"):
         assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+_DTYPES = st.sampled_from([np.float32, np.float64, np.int8, np.int32, np.int64, np.uint8, np.bool_])
+
+
+@settings(deadline=None, max_examples=200)
+@given(hnp.arrays(_DTYPES, st.integers(0, 40)), st.integers(1, 3))
+def test_columns_go_to_arrow_as_pyarrow_would_take_them(x, step):
+    # numbers and booleans by their buffers (no pandas import), strided views included
+    x = x[::step]
+    got, want = _arrow_array(x), pa.array(x)
+    assert got.type == want.type and got.null_count == want.null_count == 0
+    np.testing.assert_array_equal(got.to_numpy(zero_copy_only=False), x)  # NaN equals NaN

@@ -25,6 +25,8 @@ IN_PROCESS = textwrap.dedent(
         assert analyser is not None
         run_study(load_study_config(overrides=sys.argv[2:]), sys.argv[1], progress=False,
                   analyser=analyser)
+    # the analysis stack stays in the second process
+    assert not {"scipy", "matplotlib", "statsmodels"} & set(sys.modules), sorted(sys.modules)
     """
 )
 

@@ -102,11 +102,28 @@ def atomic_write_parquet(path: str | Path, columns: Mapping[str, Any] | pd.DataF
     # (docs/performance.md).
     if not isinstance(columns, Mapping):  # a DataFrame (pandas is imported only by callers)
         columns = {str(k): columns[k].to_numpy() for k in columns.columns}
-    table = pa.table(dict(columns))
-    floats = [k for k, x in columns.items() if np.issubdtype(np.asarray(x).dtype, np.floating)]
+    arrays = {k: np.asarray(x) for k, x in columns.items()}
+    table = pa.Table.from_arrays([_arrow_array(x) for x in arrays.values()], names=list(arrays))
+    floats = [k for k, x in arrays.items() if np.issubdtype(x.dtype, np.floating)]
     options = {"compression": "lz4", "use_dictionary": False,
                "use_byte_stream_split": floats or False}  # fmt: skip
     atomic_write(path, lambda tmp: pq.write_table(table, tmp, **options))
+
+
+def _arrow_array(x):
+    """A one-dimensional NumPy array as an Arrow array. Numbers and booleans go by their
+    buffers: ``pyarrow.array`` would import pandas to look for pandas types (≈ 1.4 s of a
+    study's engine process, which needs no pandas otherwise); anything else (strings) by it."""
+    import numpy as np
+    import pyarrow as pa
+
+    if x.ndim == 1 and x.dtype == np.bool_:
+        bits = np.packbits(x, bitorder="little")
+        return pa.Array.from_buffers(pa.bool_(), len(x), [None, pa.py_buffer(bits)])
+    if x.ndim == 1 and x.dtype.kind in "iuf":
+        data = pa.py_buffer(np.ascontiguousarray(x))
+        return pa.Array.from_buffers(pa.from_numpy_dtype(x.dtype), len(x), [None, data])
+    return pa.array(x)
 
 
 def remove_orphan_tmp(folder: str | Path) -> int:

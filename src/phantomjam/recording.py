@@ -19,10 +19,9 @@ import math
 import subprocess
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from phantomjam.config import Scenario, build
 from phantomjam.io import (
@@ -34,6 +33,9 @@ from phantomjam.io import (
     read_parquet_arrays,
 )
 from phantomjam.signals import BOOL_SIGNALS, EGO_SIGNALS, PEDAL_SIGNALS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 TRAFFIC_SIGNALS = ("position_m", "odometer_m", "speed_mps", "accel_mps2", "gap_m")
 
@@ -150,9 +152,13 @@ class Recording:
         return {"time_s": self.time_s, **self.ego}
 
     def vehicles_frame(self) -> pd.DataFrame:
+        import pandas as pd
+
         return pd.DataFrame(self._vehicle_columns())
 
     def ego_frame(self) -> pd.DataFrame:
+        import pandas as pd
+
         return pd.DataFrame(self._ego_columns())
 
     def _pedal_columns(self) -> dict[str, np.ndarray] | None:
@@ -166,6 +172,8 @@ class Recording:
     def pedals_frame(self) -> pd.DataFrame | None:
         """Both pedal positions at every substep (``time_s`` of the substep's start), or None."""
         cols = self._pedal_columns()
+        import pandas as pd
+
         return None if cols is None else pd.DataFrame(cols)
 
     def to_pandas(self) -> dict[str, pd.DataFrame]:

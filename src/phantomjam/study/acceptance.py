@@ -17,11 +17,14 @@ sign vector so that +2 is always the positive word, then usefulness = mean of it
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from phantomjam.io import DataFileError, read_csv
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 ITEMS = tuple(f"item{i}" for i in range(1, 10))
 # The form's word pairs (left box −2 … right box +2), as printed in the seed's App. E.
@@ -59,6 +62,8 @@ def score(answers: pd.DataFrame, sign_vector: str = "standard") -> pd.DataFrame:
 def read_answers(path: str | Path) -> pd.DataFrame:
     """Read an answers CSV; a missing file, a missing column or an answer outside −2…+2 is an
     error that names the file (and the row)."""
+    import pandas as pd
+
     p = Path(path)
     df = read_csv(p, ("participant", "system", *ITEMS))
     vals = df[list(ITEMS)].apply(pd.to_numeric, errors="coerce")

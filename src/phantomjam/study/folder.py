@@ -32,10 +32,9 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from phantomjam.config import ConfigError, build
 from phantomjam.io import (
@@ -50,6 +49,9 @@ from phantomjam.io import (
 from phantomjam.recording import Recording, package_version, scenario_hash
 from phantomjam.study import acceptance, protocol
 from phantomjam.study.config import STUDY_FORMAT, StudyConfig
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 STUDY_JSON = "study.json"
 SESSIONS_CSV = "sessions.csv"

@@ -24,9 +24,9 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from phantomjam.config import (
     FAILURE_CONDITIONS,
@@ -37,6 +37,9 @@ from phantomjam.config import (
     with_updates,
 )
 from phantomjam.study.config import StudyConfig
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,6 +162,8 @@ def session_table(plans: list[SessionPlan]) -> pd.DataFrame:
         row = {"participant": p.participant.number, "condition": p.condition,
                "position": p.position, "run": p.name, "seed": p.participant.seed}  # fmt: skip
         rows.append({**row, **p.participant.parameters})
+    import pandas as pd
+
     return pd.DataFrame(rows)
 
 

@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 from tqdm import tqdm
 
 from phantomjam import devices
@@ -41,6 +40,8 @@ from phantomjam.study.config import StudyConfig, analysis_end_s
 from phantomjam.study.unfinished import unfinished_runs
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from phantomjam.study import metrics
 
 # The analysis modules (metrics, stats, findings, report) import scipy, statsmodels and
@@ -105,11 +106,8 @@ def run_study(
                 padded = chunk + [chunk[-1]] * (size - len(chunk))
                 recs = simulate_batch([p.scenario for p in padded], structure_from=everyone)
                 bar.update(_write_runs(staging.path, chunk, recs))
-        _write_csv(protocol.session_table(plans), staging.path / folder.SESSIONS_CSV)
-        if answers is not None:
-            folder.store_answers(cfg, staging.path, answers)
-        analysed = analyser.analyse if analyser is not None else _analyse_folder
-        result, summary = analysed(staging.path, Path(out_dir))
+        analysed = analyser.analyse if analyser is not None else _complete_and_analyse
+        result, summary = analysed(staging.path, Path(out_dir), cfg, plans)
     echo(summary)
     return result
 
@@ -172,6 +170,8 @@ def analyse(
 
 
 def _analyse(study: folder.StudyFolder) -> StudyResult:
+    import pandas as pd
+
     from phantomjam.study import findings, metrics, report, stats
 
     d, cfg, sessions = study.directory, study.config, study.sessions
@@ -229,14 +229,18 @@ class AnalysisProcess:
         """Wait until the second process has imported the analysis stack."""
         self._ready.result()
 
-    def analyse(self, directory: Path, shown_as: Path) -> tuple[StudyResult, str]:
-        """:func:`_analyse_folder` in the second process; in this one if that process died
-        (the result is the same, only later)."""
+    def analyse(self, directory: Path, shown_as: Path, cfg: StudyConfig, plans: list):
+        """:func:`_complete_and_analyse` in the second process; in this one if that process
+        died (the result is the same, only later)."""
         try:
             self._ready.result()
-            return self._pool.submit(_analyse_folder, directory, shown_as).result()
+            job = self._pool.submit(_complete_and_analyse, directory, shown_as, cfg, plans)
+            # the result holds tables: pandas loads here while the second process analyses
+            import pandas  # noqa: F401
+
+            return job.result()
         except BrokenProcessPool:
-            return _analyse_folder(directory, shown_as)
+            return _complete_and_analyse(directory, shown_as, cfg, plans)
 
 
 @contextlib.contextmanager
@@ -261,9 +265,16 @@ def _import_analysis() -> int:
     return os.getpid()
 
 
-def _analyse_folder(directory: Path, shown_as: Path) -> tuple[StudyResult, str]:
-    """The analysis of the study folder ``directory`` (a staged study), as the study that
-    will be ``shown_as`` once swapped in, and its terminal summary."""
+def _complete_and_analyse(
+    directory: Path, shown_as: Path, cfg: StudyConfig, plans: list
+) -> tuple[StudyResult, str]:
+    """Complete the staged study in ``directory`` whose runs are all written — the protocol
+    (sessions.csv) and any Van der Laan answers — and analyse it as the study that will be
+    ``shown_as`` once swapped in; its terminal summary. (Tables need pandas, which the engine's
+    process never imports: ≈ 1.4 s of its start.)"""
+    _write_csv(protocol.session_table(plans), directory / folder.SESSIONS_CSV)
+    if cfg.acceptance.answers_csv is not None:
+        folder.store_answers(cfg, directory, cfg.acceptance.answers_csv)
     result = _analyse(folder.open_study(directory))
     result = dataclasses.replace(result, directory=shown_as, report=shown_as / result.report.name)
     return result, _summary(result)
@@ -284,6 +295,8 @@ def metrics_table(
     """The study's metrics: ``sessions`` (participant, condition, position, run) with each
     run's transient end added, one metrics row per session, and the study's transient cut.
     ``data`` holds every run's signals by run name; ``where`` names the config in errors."""
+    import pandas as pd
+
     from phantomjam.study import metrics
 
     end_s = analysis_end_s(cfg)
@@ -313,6 +326,8 @@ def metrics_table(
 
 def acceptance_stats(scores: pd.DataFrame) -> pd.DataFrame:
     """Paired t-tests of usefulness and satisfaction between the systems answered."""
+    import pandas as pd
+
     from phantomjam.study import stats
 
     rows = []
