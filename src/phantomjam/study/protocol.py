@@ -11,7 +11,9 @@
   them in all its conditions (the design is paired). An entry with ``stream = k > 0`` draws
   from ``SeedSequence([seed, i, 1 + k])`` instead, and all ``groups`` entries share one group
   draw from ``SeedSequence([seed, i, 1])``: adding such entries leaves the other draws as
-  they were.
+  they were. With fitted people (``population_file``, from ``phantomjam fit --population``)
+  participant i then takes person ((i − 1) mod n)'s fitted parameters over its draws (the
+  draws, and so every other parameter, stay the same).
 * **Sessions**: the traffic's seed is the participant's too, the same in its three conditions
   (common random numbers: a paired comparison then sees the condition, not a different
   traffic draw). Manual sessions last ``session.duration_s``; haptic and automated ones fail at
@@ -92,6 +94,8 @@ def participant(cfg: StudyConfig, number: int) -> Participant:
         key: cfg.population[key].draw(stream(cfg.population[key].stream), group_u)
         for key in sorted(cfg.population)
     }
+    if cfg.people:  # fitted people (population_file) over the draws, in turn
+        params.update(cfg.people[(number - 1) % len(cfg.people)])
     seed = int(ss.generate_state(1)[0] % 2**31)
     return Participant(number, all_orders[(number - 1) % len(all_orders)], params, seed)
 
