@@ -95,7 +95,18 @@ def run(variants: list[str], seeds: list[int]) -> None:
             if (out / "findings.csv").exists():
                 print(f"{out}: done, kept")
                 continue
-            cmd = ["phantomjam", "study", "--seed", str(s), "--out", str(out), "--no-progress"]
+            # this interpreter's phantomjam, whether or not its scripts are on PATH
+            cmd = [
+                sys.executable,
+                "-m",
+                "phantomjam.cli",
+                "study",
+                "--seed",
+                str(s),
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
             for item in VARIANTS[v]:
                 cmd += ["--set", item]
             print(" ".join(cmd), flush=True)
