@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 import pandas as pd
+from validation_table import cell  # the same cells as docs/validation.md's first table
 
 OUT = Path("out/mechanisms")
 
@@ -111,16 +112,6 @@ def run(variants: list[str], seeds: list[int]) -> None:
                 cmd += ["--set", item]
             print(" ".join(cmd), flush=True)
             subprocess.run(cmd, check=True)
-
-
-def cell(r) -> str:
-    if r.test == "count":
-        return str(r["count"])
-    if pd.isna(r.statistic):
-        return "—"
-    d = "✓" if r.direction_agrees is True else "✗"
-    s = "✓" if r.significance_agrees is True else "✗"
-    return f"{r.statistic:.2f}, p {r.p:.2g} {d}{s}"
 
 
 def table(variants: list[str], seeds: list[int]) -> None:
