@@ -19,7 +19,6 @@ from __future__ import annotations
 import numpy as np
 
 from phantomjam.config import load_scenario
-from phantomjam.engine import structure_of
 from phantomjam.simulation import simulate_batch
 
 SEEDS = range(4)
@@ -42,10 +41,7 @@ VARIANTS = (
 
 def measure(sets: list[str]) -> dict[str, float]:
     scenarios = [load_scenario(None, [*BASE, *sets], seed) for seed in SEEDS]
-    groups: dict = {}
-    for sc in scenarios:  # one compiled batch per engine structure
-        groups.setdefault(structure_of(sc), []).append(sc)
-    recs = [r for g in groups.values() for r in simulate_batch(g)]
+    recs = simulate_batch(scenarios)  # the seeds share one engine structure
     rows = []
     for rec in recs:
         fs = rec.scenario.ego.follower_stopper

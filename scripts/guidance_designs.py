@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import math
 
+import guidance_limits  # this folder's: the relaxed follower
 import numpy as np
 
 from phantomjam import simulate_batch, with_updates
@@ -84,15 +85,7 @@ DESIGNS: dict[str, tuple[str, dict]] = {
         {C + "accel_pid": (0.3, 0.01, 0.05)},
     ),
 }
-RELAXED = {
-    "ego.human.compliance": 1.0,
-    "ego.human.foot_stiffness_npr": 0.0,
-    "ego.human.foot_damping_nspr": 0.0,
-    "ego.human.stiffness_weber": 0.0,
-    "ego.human.force_jnd": 0.0,
-    "ego.human.release_coasts": False,
-    "ego.human.haptic_force_task": False,
-}
+RELAXED = {**guidance_limits.RELAXED, "ego.human.force_jnd": 0.0}  # and no force JND
 COLUMNS = {
     "ego_speed_sd_mps": "ego speed SD",
     "mean_speed_sd_mps": "mean speed SD",

@@ -35,8 +35,7 @@ KILLED = textwrap.dedent(
     import os, signal
     from phantomjam.study.runner import analysis_process
     with analysis_process() as analyser:
-        analyser.ready()
-        print(analyser.pid, flush=True)
+        print(analyser.pid, flush=True)  # once the analysis stack is imported
         os.kill(os.getpid(), signal.SIGKILL)
     """
 )

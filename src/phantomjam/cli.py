@@ -275,14 +275,17 @@ def fit(
     study as a population file. Method and its limits: docs/validation.md."""
     if (runs and population) or not (runs or population):
         raise _fail("give run folders or --population STUDY_DIR (one of the two)")
-    if model is not None and model not in ("idm", "iidm", "acc"):
-        raise _fail(f"--model {model!r}: unknown (allowed: idm, iidm, acc)")
+    from phantomjam.traffic.models import MODELS
+
+    if model is not None and model not in MODELS:
+        raise _fail(f"--model {model!r}: unknown (allowed: {', '.join(MODELS)})")
     if bootstrap < 0:
         raise _fail(f"--bootstrap {bootstrap}: must be ≥ 0")
     if not 0 < block_s <= 600:
         raise _fail(f"--block-s {block_s:g}: allowed 0 < block-s ≤ 600")
     _configure_host()
-    from phantomjam.analysis.fit import fit_population, fit_runs, write_json
+    from phantomjam.analysis.fit import fit_population, fit_runs
+    from phantomjam.io import atomic_write_json
 
     options = dict(bootstrap=bootstrap, block_s=block_s, seed=seed, anticipates=anticipates,
                    model=model, free_accel=free_accel)  # fmt: skip
@@ -300,7 +303,7 @@ def fit(
                 f" (from {len(result['runs'])} drive{'s' if len(result['runs']) != 1 else ''})"
             )
             what = f"{len(result['runs'])} drives"
-        write_json(out, result)
+        atomic_write_json(out, result)
     typer.echo(f"fitted {what} in {time.perf_counter() - start:.1f} s: {out}")
 
 

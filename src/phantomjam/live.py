@@ -41,7 +41,8 @@ from phantomjam.driver import POLICIES
 from phantomjam.engine import initial_state, params_of, structure_of
 from phantomjam.engine.packed import Packing
 from phantomjam.engine.params import Structure
-from phantomjam.engine.session import DRIVER_STREAM, TrafficFrame
+from phantomjam.engine.session import TrafficFrame
+from phantomjam.engine.state import driver_key
 from phantomjam.engine.step import noise_draws, step
 from phantomjam.recording import Recording
 from phantomjam.signals import EgoInputs, EgoSignals
@@ -275,7 +276,7 @@ def _compiled(structure: Structure, params_packing: Packing, state_packing: Pack
         return buffers, row
 
     def one(param_buffers, state_buffers, u):
-        params, driver_key = params_packing.unpack(param_buffers)
+        params, drivers_key = params_packing.unpack(param_buffers)
         state = state_packing.unpack(state_buffers)
         dtype = state.traffic.speed_mps.dtype
         xi = noise_draws(state.key, state.step[None], structure.vehicles, dtype)[0]
@@ -283,7 +284,7 @@ def _compiled(structure: Structure, params_packing: Packing, state_packing: Pack
             inputs = EgoInputs(u[:n], u[n : 2 * n], u[2 * n] > 0.5)
         else:
             eta = (
-                noise_draws(driver_key, state.step[None], 2, dtype)[0]
+                noise_draws(drivers_key, state.step[None], 2, dtype)[0]
                 if structure.driver_noise
                 else jnp.zeros(2, dtype)
             )
@@ -298,11 +299,7 @@ def _compiled(structure: Structure, params_packing: Packing, state_packing: Pack
     return jax.jit(tick, donate_argnums=1), jax.jit(observe)
 
 
-_driver_key = jax.jit(
-    lambda key: jax.random.key_data(
-        jax.random.fold_in(jax.random.wrap_key_data(key), DRIVER_STREAM)
-    )
-)
+_driver_key = jax.jit(driver_key)
 
 
 class LiveSession:
@@ -400,11 +397,6 @@ class LiveSession:
 
     # ------------------------------------------------------------------ reading back
 
-    def _layout(self):
-        v, n = self.structure.vehicles, self._substeps
-        e = len(_TRAFFIC) * v
-        return v, e, e + len(_EGO), e + len(_EGO) + 2 * n
-
     def _frame_of(self, row: np.ndarray) -> Frame:
         return Frame._of_row(row, self._row_layout, self.ticks, self.ticks * self._dt_s)
 
@@ -414,8 +406,7 @@ class LiveSession:
     def pedal_inputs(self) -> PedalInputs:
         """Both positions the car got at every substep of every tick so far, and the takeover."""
         rows = self._table()[1:]
-        v, e, s, x = self._layout()
-        n = self._substeps
+        s, x, n = self._row_layout.substeps, self._row_layout.extra, self._substeps
         taken = rows[:, x + _EXTRA.index("taken_over")] > 0.5
         first = np.flatnonzero(taken)
         dt = self.scenario.time.dt_s
@@ -431,7 +422,8 @@ class LiveSession:
         """The session so far as a :class:`Recording`, the same as ``phantomjam.simulate`` of
         the same scenario and inputs gives (samples before the session's end only)."""
         rows = self._table()
-        v, e, s, x = self._layout()
+        lay = self._row_layout
+        v, e, s = lay.vehicles, lay.ego, lay.substeps
         k = self.structure.steps_per_record
         ticks = len(rows) - 1
         # the traffic at the start of every recording interval begun so far

@@ -484,9 +484,3 @@ def fit_population(study_dir: str | Path, **options: Any) -> dict[str, Any]:
         "people": people,
         "method": method,
     }
-
-
-def write_json(path: str | Path, result: dict[str, Any]) -> None:
-    from phantomjam.io import atomic_write_json
-
-    atomic_write_json(path, result)

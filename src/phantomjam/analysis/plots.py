@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import multiprocessing
@@ -137,11 +138,10 @@ def figure_png(fig, dpi: int = 130) -> bytes:
 
 
 _BUILDERS: list[Callable[[], object]] = []  # the figures render_pngs hands its processes
-_DPI = [130]
 
 
-def _render(i: int) -> bytes:
-    return figure_png(_BUILDERS[i](), _DPI[0])
+def _render(i: int, dpi: int) -> bytes:
+    return figure_png(_BUILDERS[i](), dpi)
 
 
 def render_pngs(builders: list[Callable[[], object]], dpi: int = 130, processes: int = 2):
@@ -151,11 +151,11 @@ def render_pngs(builders: list[Callable[[], object]], dpi: int = 130, processes:
     share the builders' data by the fork, and only the PNG bytes come back."""
     if processes < 2 or len(builders) < 2 or not devices.can_fork():
         return [figure_png(build(), dpi) for build in builders]
-    _BUILDERS[:], _DPI[0] = builders, dpi
+    _BUILDERS[:] = builders
     context = multiprocessing.get_context("fork")
     try:
         with context.Pool(min(processes, len(builders)), devices.die_with_parent) as pool:
-            return pool.map(_render, range(len(builders)), chunksize=1)
+            return pool.map(functools.partial(_render, dpi=dpi), range(len(builders)), 1)
     finally:
         _BUILDERS.clear()
 

@@ -83,7 +83,6 @@ def foot_gains(p: FootParams, h) -> FootGains:
 
 
 def command_step(
-    p: FootParams,
     accel: PedalParams,
     foot: FootState,
     intent: FootIntent,
@@ -138,7 +137,7 @@ def foot_step(
     """One substep of the foot: its command lags on (:func:`command_step`), then it pushes on
     each pedal it is on (:func:`push`; on the accelerator with ``accel_admittance``, see
     :func:`accel_admittance`)."""
-    foot = command_step(p, accel, foot, intent, adaptation_rad, gains)
+    foot = command_step(accel, foot, intent, adaptation_rad, gains)
     forces = FootForces(
         push(p, accel, intent.on_accel, foot.accel_command_rad, accel_admittance),
         push(p, brake, intent.on_brake, foot.brake_command_rad),

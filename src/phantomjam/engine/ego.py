@@ -140,9 +140,7 @@ def direct_loop(structure: Structure, params: Params, state: State, inputs: EgoI
     return EgoLoopOut(car.dx_m, car.speed_mps, state.rig, state.driver, signals, accel, brake)
 
 
-def _signals(
-    params: Params, start: CarMotion, held: _Held, accel, brake, car: CarMotion, out, feet_on
-) -> EgoSignals:
+def _signals(start: CarMotion, held: _Held, accel, brake, car: CarMotion, out, feet_on):
     return EgoSignals(
         start.speed_mps, held.gap_m, accel, brake, car.drive_force_n,
         out.v_cmd_mps, out.accel_ideal, out.brake_ideal, out.accel_force_n, out.brake_force_n,
@@ -182,9 +180,7 @@ def measured_loop(structure: Structure, params: Params, state: State, inputs: Eg
     )
     loaders = measured_angles(rp, accel[-1], brake[-1], before, h)
     out = rendered(rp, end.controller, loaders, mode.condition)
-    signals = _signals(
-        params, start, held, accel[-1], brake[-1], end.car, out, mode.driver_in_control
-    )
+    signals = _signals(start, held, accel[-1], brake[-1], end.car, out, mode.driver_in_control)
     rig = RigState(loaders, end.controller, mode.taken_over)
     return EgoLoopOut(end.car.dx_m, end.car.speed_mps, rig, state.driver, signals, accel, brake)
 
@@ -270,7 +266,6 @@ def active_loop(structure: Structure, params: Params, state: State, intent: EgoI
     # (so the fast loop carries no outputs).
     out = rendered(rp, end.controller, end.loaders, mode.condition)
     signals = _signals(
-        params,
         start,
         held,
         end.loaders.accel_rad / accel_p.max_angle_rad,

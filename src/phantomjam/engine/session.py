@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from phantomjam.arrays import Array
 from phantomjam.engine.params import Params, Structure
-from phantomjam.engine.state import DRIVER_STREAM, State
+from phantomjam.engine.state import State, driver_key
 from phantomjam.engine.step import noise_draws, step
 from phantomjam.signals import CAR_SIGNALS, DIRECT_CONSTANTS, EgoInputs, EgoSignals
 
@@ -119,7 +119,7 @@ def run(
         xi = noise_draws(state.key, steps, structure.vehicles, dtype)
         xi = jnp.reshape(xi, (per_block, k, structure.vehicles))
         if structure.driver_noise:
-            eta = noise_draws(driver_key, steps, 2, dtype)
+            eta = noise_draws(drivers_key, steps, 2, dtype)
             eta = jnp.reshape(eta, (per_block, k, 2))
         else:
             eta = jnp.zeros((per_block, k, 2), dtype)
@@ -128,9 +128,7 @@ def run(
     # The driver's estimation errors draw from their own stream (the run's key never changes),
     # so that switching them on changes no traffic draw; without them the policy gets zeros
     # (no draw, no cost).
-    driver_key = jax.random.key_data(
-        jax.random.fold_in(jax.random.wrap_key_data(jnp.asarray(state.key)), DRIVER_STREAM)
-    )
+    drivers_key = driver_key(jnp.asarray(state.key))
     shaped = (
         None
         if inputs is None

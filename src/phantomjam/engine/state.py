@@ -89,11 +89,18 @@ DRIVER_STREAM = 0x5EED  # fold of the run's key for the driver's own random draw
 INITIAL_ERROR_INDEX = 0xFFFFFFFF
 
 
+def driver_key(key_data):
+    """The raw key of the driver's own random draws, from the run's raw key."""
+    return jax.random.key_data(
+        jax.random.fold_in(jax.random.wrap_key_data(key_data), DRIVER_STREAM)
+    )
+
+
 @jax.jit
 def _stationary_error(key_data):
     """Two unit normals from the driver's own stream: the estimation errors at t = 0 drawn from
     the stationary distribution N(0, 1) of their unit OU processes."""
-    driver = jax.random.fold_in(jax.random.wrap_key_data(key_data), DRIVER_STREAM)
+    driver = jax.random.wrap_key_data(driver_key(key_data))
     return jax.random.normal(jax.random.fold_in(driver, INITIAL_ERROR_INDEX), (2,))
 
 

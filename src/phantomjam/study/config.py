@@ -460,9 +460,8 @@ class StudyConfig(_Section):
         """Every fitted person's parameters are scenario fields within their ranges (the error
         names the file and the person)."""
         where = f"population_file {self.population_file}" if self.population_file else "people"
-        base = Scenario().model_dump()
         for i, person in enumerate(self.people, start=1):
-            data = _copy_tree(base)
+            data = Scenario().model_dump()  # a fresh tree per person
             for key, value in person.items():
                 try:
                     set_dotted(data, key, value, must_exist=True)
@@ -479,10 +478,6 @@ class StudyConfig(_Section):
     def base_scenario(self) -> Scenario:
         """The ``[scenario]`` table as a validated Scenario (errors say ``scenario.…``)."""
         return build(Scenario, self.scenario, prefix="scenario.")
-
-
-def _copy_tree(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: _copy_tree(v) if isinstance(v, dict) else v for k, v in d.items()}
 
 
 def read_population_file(path: str | Path) -> list[dict[str, float]]:

@@ -222,18 +222,13 @@ class AnalysisProcess:
 
     @property
     def pid(self) -> int:
-        """The second process's id."""
+        """The second process's id, once it has imported the analysis stack."""
         return self._ready.result()
-
-    def ready(self) -> None:
-        """Wait until the second process has imported the analysis stack."""
-        self._ready.result()
 
     def analyse(self, directory: Path, shown_as: Path, cfg: StudyConfig, plans: list):
         """:func:`_complete_and_analyse` in the second process; in this one if that process
         died (the result is the same, only later)."""
         try:
-            self._ready.result()
             job = self._pool.submit(_complete_and_analyse, directory, shown_as, cfg, plans)
             # the result holds tables: pandas loads here while the second process analyses
             import pandas  # noqa: F401
