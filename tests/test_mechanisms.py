@@ -248,3 +248,15 @@ def test_the_force_task_foot_by_hand():
 
     assert rest(1.0) == pytest.approx(0.18502, abs=2e-4)
     assert rest(1 / 40) == pytest.approx(0.15536, abs=2e-4)
+
+
+def test_entries_sharing_a_stream_draw_in_turn_not_the_same_number():
+    # two entries on stream 5 with the same range: one generator drawn twice (sorted keys),
+    # not two generators of one seed giving both the same value
+    entry = "{dist='uniform',low=0.0,high=0.3,stream=5}"
+    cfg = load_study_config(
+        overrides=[f"population.'ego.human.{k}'={entry}" for k in ("force_jnd", "stiffness_weber")]
+    )
+    for i in range(1, 4):
+        p = participant(cfg, i).parameters
+        assert p["ego.human.force_jnd"] != p["ego.human.stiffness_weber"]

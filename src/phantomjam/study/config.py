@@ -61,7 +61,8 @@ class Distribution(_Section):
         le=1000,
         description="0: drawn from the participant's main stream, the keys in sorted order;"
         " k > 0: from a stream of its own, SeedSequence([seed, participant, 1 + k]), so that"
-        " adding the entry leaves every other participant draw as it was.",
+        " adding the entry leaves every other participant draw as it was (entries that share"
+        " a stream draw from it in turn, the keys in sorted order).",
     )
     source: str = Field("", description="Where the distribution comes from.")
 

@@ -83,12 +83,12 @@ def participant(cfg: StudyConfig, number: int) -> Participant:
     # the other draws are those of a population without groups)
     group_u = float(np.random.default_rng(np.random.SeedSequence([cfg.seed, number, 1])).random())
 
+    streams = {0: rng}  # one generator per stream: entries sharing one draw in turn from it
+
     def stream(k: int):
-        return (
-            rng
-            if k == 0
-            else np.random.default_rng(np.random.SeedSequence([cfg.seed, number, 1 + k]))
-        )
+        if k not in streams:
+            streams[k] = np.random.default_rng(np.random.SeedSequence([cfg.seed, number, 1 + k]))
+        return streams[k]
 
     params = {
         key: cfg.population[key].draw(stream(cfg.population[key].stream), group_u)
