@@ -12,7 +12,7 @@ import textwrap
 import time
 
 from conftest import SMALL_STUDY
-from phantomjam.study.runner import analysis_process
+from phantomjam.study.process import analysis_process
 
 # A fresh interpreter (JAX not yet started, as in the command): the small study analysed in the
 # second process.
@@ -20,7 +20,7 @@ IN_PROCESS = textwrap.dedent(
     """
     import sys
     from phantomjam.study import load_study_config, run_study
-    from phantomjam.study.runner import analysis_process
+    from phantomjam.study.process import analysis_process
     with analysis_process() as analyser:
         assert analyser is not None
         run_study(load_study_config(overrides=sys.argv[2:]), sys.argv[1], progress=False,
@@ -33,7 +33,7 @@ IN_PROCESS = textwrap.dedent(
 KILLED = textwrap.dedent(
     """
     import os, signal
-    from phantomjam.study.runner import analysis_process
+    from phantomjam.study.process import analysis_process
     with analysis_process() as analyser:
         print(analyser.pid, flush=True)  # once the analysis stack is imported
         os.kill(os.getpid(), signal.SIGKILL)

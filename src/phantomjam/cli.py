@@ -145,11 +145,14 @@ def study(
     if preset == "help":
         _list_presets()
         return
-    from phantomjam.study import load_study_config, run_study
-    from phantomjam.study.protocol import is_balanced, order_description
-    from phantomjam.study.runner import analysis_process
+    from phantomjam.study.process import analysis_process
 
-    with _bad_input():
+    # the analysis stack loads in a second process, forked before anything heavy is imported,
+    # while this one checks the config, starts JAX and simulates
+    with analysis_process() as analyser, _bad_input():
+        from phantomjam.study import load_study_config, run_study
+        from phantomjam.study.protocol import is_balanced, order_description
+
         cfg = load_study_config(
             config,
             set_ or [],
@@ -158,10 +161,8 @@ def study(
             seed=seed,
             allow_unbalanced=allow_unbalanced or None,
         )
-    if not is_balanced(cfg):
-        typer.echo(f"warning: {order_description(cfg)} (order effects not balanced)", err=True)
-    # the analysis stack loads in a second process while this one starts JAX and simulates
-    with analysis_process() as analyser, _bad_input():
+        if not is_balanced(cfg):
+            typer.echo(f"warning: {order_description(cfg)} (order effects not balanced)", err=True)
         _configure_host()
         run_study(cfg, out, progress=progress, echo=typer.echo, resume=resume, analyser=analyser)
     # the whole command: interpreter, imports, compilation, sessions, analysis and report

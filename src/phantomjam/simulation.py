@@ -10,7 +10,7 @@ import numpy as np
 
 from phantomjam.config import ConfigError, Scenario
 from phantomjam.driver import POLICIES
-from phantomjam.engine import initial_state, params_of, run_batch, run_jit, structure_of
+from phantomjam.engine import compiled, initial_state, params_of, run_batch, run_jit, structure_of
 from phantomjam.engine.devices import shard_batch
 from phantomjam.engine.params import check_same_structure, stack
 from phantomjam.recording import Recording, Summary
@@ -88,7 +88,9 @@ def simulate_batch(
         )
     policy = POLICIES[structure.ego_driver]
     (params, states), _ = shard_batch((stack(params), stack(states)), len(scenarios))
-    final, out = run_batch(structure, params, states, policy, record)
+    final, out = compiled.call(
+        run_batch, structure, params, states, policy, record, static_argnums=(0, 3, 4)
+    )
     final, out = jax.device_get(final), jax.device_get(out)
     # one run's slice of every leaf (flattened once: a tree.map per run cost ≈ 0.3 ms)
     final_leaves, final_def = jax.tree.flatten(final)

@@ -20,6 +20,7 @@ from phantomjam.config import Scenario
 from phantomjam.control.rig import RigState
 from phantomjam.control.shared import ControllerState, controller_init
 from phantomjam.driver.state import ComplianceState, DriverState, FootState
+from phantomjam.engine import compiled
 from phantomjam.engine.params import Structure, vehicle_params
 from phantomjam.signals import PedalAngles
 from phantomjam.traffic.ring import TrafficState
@@ -51,10 +52,10 @@ class State(NamedTuple):
     session: SessionState
 
 
-# Host-side helpers compiled once. Called eagerly, their JAX operations cost ≈ 50 µs each, and
-# preparing a batch of 1024 sessions spent ≈ 1 s on them (docs/performance.md).
-_gaps = jax.jit(kinematics.gaps)
-_resistance = jax.jit(resistance)
+# Host-side helpers compiled once (and kept on disk). Called eagerly, their JAX operations cost
+# ≈ 50 µs each, and preparing a batch of 1024 sessions spent ≈ 1 s on them (docs/performance.md).
+_gaps = compiled.stored(kinematics.gaps)
+_resistance = compiled.stored(resistance)
 
 
 def run_key(seed: int) -> np.ndarray:
@@ -96,7 +97,7 @@ def driver_key(key_data):
     )
 
 
-@jax.jit
+@compiled.stored
 def _stationary_error(key_data):
     """Two unit normals from the driver's own stream: the estimation errors at t = 0 drawn from
     the stationary distribution N(0, 1) of their unit OU processes."""

@@ -22,18 +22,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import multiprocessing
-import os
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
 
-from phantomjam import devices
 from phantomjam.io import DataFileError, atomic_write_text, remove_orphan_tmp
 from phantomjam.study import acceptance, folder, protocol
 from phantomjam.study.config import StudyConfig, analysis_end_s
@@ -43,14 +38,13 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from phantomjam.study import metrics
+    from phantomjam.study.process import AnalysisProcess
 
 # The analysis modules (metrics, stats, findings, report) import scipy, statsmodels and
 # matplotlib, ≈ 1.5 s: imported where first used, so a bad config or folder fails before that.
 
-# Sessions per engine call (≈ 2.5 MB of recording each): small enough that the progress bar
-# moves every few tenths of a second, large enough that each call keeps every device busy
-# (rounded up to a multiple of the device count).
-# Sessions per engine call. The 1 kHz loop's per-iteration cost does not grow with the batch, so
+# Sessions per engine call (≈ 2.5 MB of recording each; rounded up to a multiple of the device
+# count). The 1 kHz loop's per-iteration cost does not grow with the batch, so
 # fewer, larger chunks are cheaper: 72 sessions took 1.0 s in one call, 1.5 s in chunks of 24,
 # 2.9 s in chunks of 12 (docs/performance.md); 24 keeps the progress bar moving (3 steps).
 CHUNK_SESSIONS = 24
@@ -82,7 +76,8 @@ def run_study(
 
     ``out_dir`` must be new, empty or a study (replaced only once the new one is complete).
     ``resume``: keep the finished runs of a killed or failed study of the same config.
-    ``analyser``: analyse in that process (:func:`analysis_process`) rather than in this one."""
+    ``analyser``: analyse in that process (:func:`phantomjam.study.process.analysis_process`)
+    rather than in this one."""
     from phantomjam.simulation import simulate_batch
 
     plans = protocol.plan(cfg)
@@ -208,56 +203,6 @@ def _analyse(study: folder.StudyFolder) -> StudyResult:
     result = StudyResult(d, cfg, sessions, cut, table, s, f, scores, d / "report.html")
     report.write_report(result, data, example)
     return result
-
-
-class AnalysisProcess:
-    """A second process that imports the analysis stack (SciPy, statsmodels, matplotlib: ≈ 5 s
-    of one core) while this one imports JAX and simulates, then analyses the finished study in
-    its folder. The engine's single-threaded phases (JAX's import, compilation, the writes)
-    leave a core free, so on a 2-core machine the two overlap (docs/performance.md)."""
-
-    def __init__(self, pool: ProcessPoolExecutor) -> None:
-        self._pool = pool
-        self._ready = pool.submit(_import_analysis)
-
-    @property
-    def pid(self) -> int:
-        """The second process's id, once it has imported the analysis stack."""
-        return self._ready.result()
-
-    def analyse(self, directory: Path, shown_as: Path, cfg: StudyConfig, plans: list):
-        """:func:`_complete_and_analyse` in the second process; in this one if that process
-        died (the result is the same, only later)."""
-        try:
-            job = self._pool.submit(_complete_and_analyse, directory, shown_as, cfg, plans)
-            # the result holds tables: pandas loads here while the second process analyses
-            import pandas  # noqa: F401
-
-            return job.result()
-        except BrokenProcessPool:
-            return _complete_and_analyse(directory, shown_as, cfg, plans)
-
-
-@contextlib.contextmanager
-def analysis_process() -> Iterator[AnalysisProcess | None]:
-    """An :class:`AnalysisProcess` for :func:`run_study`, or None where processes cannot be
-    forked (not Linux) or JAX has already started (a process forked after it is unsafe): call
-    it first, before anything imports JAX. The process ends with the block, or with this one."""
-    if not devices.can_fork():
-        yield None
-        return
-    context = multiprocessing.get_context("fork")
-    pool = ProcessPoolExecutor(1, mp_context=context, initializer=devices.die_with_parent)
-    try:
-        yield AnalysisProcess(pool)
-    finally:
-        pool.shutdown(cancel_futures=True)
-
-
-def _import_analysis() -> int:
-    from phantomjam.study import findings, metrics, report, stats  # noqa: F401
-
-    return os.getpid()
 
 
 def _complete_and_analyse(

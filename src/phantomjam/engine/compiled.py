@@ -1,0 +1,176 @@
+"""The batch program kept on disk as a compiled executable, loaded without tracing.
+
+JAX's persistent compilation cache (:mod:`phantomjam.devices`) spares XLA's compilation, but a
+new process still traces the session, lowers it to StableHLO and hashes that to find the entry:
+≈ 2 s of a study's first engine call on a 2-core machine, twice the call itself. Here the
+compiled batch program is serialized (``jax.experimental.serialize_executable``) into the same
+cache folder, under a key of everything it is compiled from — phantomjam's source, JAX's
+versions and flags, XLA's flags, the host's CPU and devices, the static structure and the
+arguments' shapes, dtypes and placement — and a later process loads it in ≈ 0.25 s.
+
+An executable that JAX loaded from its own cache does not serialize whole again (XLA:CPU leaves
+kernels out), so the program stored here is always compiled afresh: under compile options of
+its own (a key JAX's plain calls never use) and with JAX's cache kept from storing it. A file
+that does not load (corrupt, or written by another version) is compiled again and replaced;
+deleting the folder is always safe.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.metadata
+import math
+import os
+import pickle
+import platform
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from phantomjam import devices
+from phantomjam.io import DataFileError, atomic_write_bytes
+
+FOLDER = "phantomjam-executables"
+# The compile options of the stored programs: XLA's default, named, so that their key in JAX's
+# own cache is one no plain call shares (see the module's docstring).
+OPTIONS = {"xla_embed_ir_in_executable": False}
+
+_loaded: dict[str, object] = {}  # this process's programs by key
+_jax_cache_hits = [0]
+
+
+def _count_hits(event: str, **_) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _jax_cache_hits[0] += 1
+
+
+jax.monitoring.register_event_listener(_count_hits)
+
+
+def call(jitted, *args, static_argnums: tuple[int, ...]):
+    """``jitted(*args)`` (``static_argnums`` as in its ``jax.jit``) from an executable kept on
+    disk, compiled and stored on first use; a plain call where the compilation cache is off
+    (``devices.configure(compilation_cache=False)``)."""
+    folder = _folder()
+    if folder is None:
+        return jitted(*args)
+    dynamic = tuple(a for i, a in enumerate(args) if i not in static_argnums)
+    key = _key(jitted, [args[i] for i in static_argnums], dynamic)
+    program = _loaded.get(key)
+    if program is None:
+        path = folder / f"{key}.bin"
+        program = _load(path) or _compile_and_store(jitted, args, path)
+        _loaded[key] = program
+    return program(*dynamic)
+
+
+def stored(fn):
+    """``jax.jit(fn)`` whose programs are kept on disk (:func:`call`): for the small host-side
+    helpers that prepare a batch (each compiles in ≈ 0.05–0.25 s, under JAX's cache's
+    threshold, in every process)."""
+    jitted = jax.jit(fn)
+
+    @functools.wraps(fn)
+    def run(*args):
+        return call(jitted, *args, static_argnums=())
+
+    return run
+
+
+def _folder() -> Path | None:
+    cache = devices.ensure_configured().compilation_cache
+    return None if cache is None else cache / FOLDER
+
+
+def _load(path: Path):
+    from jax.experimental.serialize_executable import deserialize_and_load
+
+    try:
+        payload, in_tree, out_tree, device_ids = pickle.loads(path.read_bytes())
+        by_id = {d.id: d for d in jax.devices()}
+        on = [by_id[i] for i in device_ids]
+        return deserialize_and_load(payload, in_tree, out_tree, execution_devices=on)
+    except FileNotFoundError:
+        return None
+    except Exception:  # noqa: BLE001  (any unreadable file: compile again, replace it)
+        return None
+
+
+def _compile_and_store(jitted, args: tuple, path: Path):
+    from jax.experimental.serialize_executable import serialize
+
+    hits = _jax_cache_hits[0]
+    min_time = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", math.inf)
+    try:
+        program = jitted.lower(*args).compile(compiler_options=OPTIONS)
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", min_time)
+    if _jax_cache_hits[0] == hits:  # compiled here, not loaded: it serializes whole
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            shardings = jax.tree.leaves(program.output_shardings)
+            device_ids = sorted({d.id for sh in shardings for d in sh.device_set})
+            atomic_write_bytes(path, pickle.dumps((*serialize(program), device_ids)))
+        except (OSError, DataFileError):
+            pass  # a read-only or full cache folder: the program still runs
+    return program
+
+
+def _key(jitted, static: list, dynamic: tuple) -> str:
+    leaves, tree = jax.tree.flatten(dynamic)
+    shapes = [_aval(x) for x in leaves]
+    parts = (_host(), _name(jitted), *map(_describe, static), str(tree), repr(shapes))
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+
+def _aval(x) -> tuple:
+    """An argument as the program sees it: shape, dtype (a Python number's by NumPy's rule)
+    and placement."""
+    dtype = x.dtype if hasattr(x, "dtype") else np.result_type(x)
+    return np.shape(x), str(dtype), str(getattr(x, "sharding", ""))
+
+
+def _name(fn) -> str:
+    return f"{fn.__module__}.{fn.__qualname__}"
+
+
+def _describe(x) -> str:
+    """A static argument as the key sees it: a function by its name (its repr holds an
+    address), anything else (a frozen dataclass, a flag) by its repr."""
+    return _name(x) if callable(x) and hasattr(x, "__qualname__") else repr(x)
+
+
+@functools.cache
+def _host() -> str:
+    """What every program of this process is compiled from besides its arguments."""
+    source = hashlib.sha256()
+    package = Path(__file__).parents[1]
+    for path in sorted(package.rglob("*.py")):
+        source.update(str(path.relative_to(package)).encode() + b"\0" + path.read_bytes())
+    backend = jax.devices()[0].client
+    return "\n".join((
+        source.hexdigest(),
+        jax.__version__,
+        importlib.metadata.version("jaxlib"),
+        sys.version,
+        os.environ.get("XLA_FLAGS", ""),
+        repr(OPTIONS),
+        str(jax.config.jax_enable_x64),
+        f"{backend.platform} {backend.platform_version} {jax.device_count()}",
+        platform.machine(),
+        _cpu_flags(),
+    ))  # fmt: skip
+
+
+def _cpu_flags() -> str:
+    """The host CPU's model and features (XLA:CPU compiles for them)."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            lines = [line for line in f if line.startswith(("model name", "flags"))]
+        return "".join(lines[:2])
+    except OSError:
+        return platform.processor()
