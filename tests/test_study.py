@@ -157,12 +157,12 @@ def test_a_study_runs_in_chunks_of_one_compiled_program(monkeypatch):
     from phantomjam.engine import structure_of
     from phantomjam.study import runner
 
-    # chunks of CHUNK_SESSIONS = 24 (the bar moves per chunk), whole multiples of the devices:
-    # 13 sessions on 2 devices fill one chunk of 14; on 16 devices 24 rounds up to 32
+    # chunks of CHUNK_SESSIONS = 36 (the bar moves per chunk), whole multiples of the devices:
+    # 13 sessions on 2 devices fill one chunk of 14; on 16 devices 36 rounds up to 48
     monkeypatch.setattr(jax, "device_count", lambda: 2)
-    assert [runner._chunk_size(n) for n in (72, 6, 13)] == [24, 6, 14]
+    assert [runner._chunk_size(n) for n in (72, 6, 13)] == [36, 6, 14]
     monkeypatch.setattr(jax, "device_count", lambda: 16)
-    assert runner._chunk_size(72) == 32
+    assert runner._chunk_size(72) == 48
     # every chunk is compiled for the whole study's structure: a chunk of short manual
     # sessions gets the failing sessions' length and the slowest reaction's buffer
     plans = plan(load_study_config(participants=6))

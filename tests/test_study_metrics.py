@@ -209,3 +209,31 @@ def test_merging_never_adds_instances(centres, merge):
     b = _presses(t, centres, width=0.3)
     merged = braking_instances(t, b, smoothing_s=0.0, merge_s=merge)
     assert 1 <= merged <= braking_instances(t, b, smoothing_s=0.0, merge_s=0.0)
+
+
+# Signals with plateaus and ties (small integers), where the peak rules are easiest to get wrong
+_TIED = st.lists(st.integers(-3, 3), min_size=0, max_size=60).map(lambda v: np.array(v, float))
+
+
+@given(_TIED)
+def test_peaks_are_scipy_find_peaks(x):
+    from scipy.signal import find_peaks
+
+    from phantomjam.study import peaks
+
+    assert peaks.local_maxima(x).tolist() == find_peaks(x)[0].tolist()
+
+
+@given(_TIED, st.sampled_from([0.0, 0.5, 1.0, 2.0, 5.0]))
+def test_the_first_prominent_peak_is_scipy_find_peaks_first(x, min_prominence):
+    from scipy.signal import find_peaks
+
+    from phantomjam.study import peaks
+
+    want = find_peaks(x, prominence=min_prominence if min_prominence > 0 else None)[0]
+    got = peaks.first_prominent(x, min_prominence)
+    assert got == (int(want[0]) if want.size else None)
+    for p in find_peaks(x)[0]:  # and each peak's prominence is SciPy's
+        from scipy.signal import peak_prominences
+
+        assert peaks.prominence(x, p) == peak_prominences(x, [p])[0][0]

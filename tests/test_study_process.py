@@ -21,12 +21,12 @@ IN_PROCESS = textwrap.dedent(
     import sys
     from phantomjam.study import load_study_config, run_study
     from phantomjam.study.process import analysis_process
-    with analysis_process() as analyser:
+    with analysis_process(tables=False) as analyser:  # as the command line runs it
         assert analyser is not None
-        run_study(load_study_config(overrides=sys.argv[2:]), sys.argv[1], progress=False,
-                  analyser=analyser)
-    # the analysis stack stays in the second process
-    assert not {"scipy", "matplotlib", "statsmodels"} & set(sys.modules), sorted(sys.modules)
+        assert run_study(load_study_config(overrides=sys.argv[2:]), sys.argv[1], progress=False,
+                         analyser=analyser) is None
+    # the analysis stack, pandas included, stays in the second process
+    assert not {"scipy", "matplotlib", "pandas"} & set(sys.modules), sorted(sys.modules)
     """
 )
 

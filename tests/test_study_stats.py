@@ -8,10 +8,12 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given
+from hypothesis import strategies as hs
 
 from phantomjam.recording import RecordingError
 from phantomjam.study.acceptance import ITEMS, read_answers, score
-from phantomjam.study.stats import compare, mcnemar, paired_mcnemar, paired_t
+from phantomjam.study.stats import compare, holm, mcnemar, paired_mcnemar, paired_t
 
 
 @pytest.mark.parametrize(
@@ -111,3 +113,48 @@ def test_van_der_laan_answers_are_checked(tmp_path):
         read_answers(f)
     with pytest.raises(RecordingError, match="is missing"):
         read_answers(tmp_path / "none.csv")
+
+
+# The tests are formulas over scipy.special (phantomjam.study.stats): each against the library
+# implementation it stands in for.
+_SAMPLE = hs.lists(hs.floats(-100, 100, allow_nan=False), min_size=2, max_size=30)
+
+
+@given(_SAMPLE, hs.integers(0, 2**32 - 1))
+def test_paired_t_is_scipy_ttest_rel(a, seed):
+    from scipy import stats
+
+    a = np.array(a)
+    b = a - np.random.default_rng(seed).normal(0.3, 1.0, a.size)
+    got, want = paired_t(a, b), stats.ttest_rel(a, b)
+    ci = want.confidence_interval(0.95)
+    assert got["df"] == want.df
+    for key, value in (("statistic", want.statistic), ("p", want.pvalue),
+                       ("ci_low", ci.low), ("ci_high", ci.high)):  # fmt: skip
+        assert got[key] == pytest.approx(float(value), rel=1e-9, abs=1e-12), key
+
+
+@given(hs.integers(0, 40), hs.integers(0, 40), hs.booleans())
+def test_mcnemar_is_statsmodels(b, c, exact):
+    from statsmodels.stats.contingency_tables import mcnemar as sm_mcnemar
+
+    got = mcnemar(b, c, exact)
+    if b == c:  # no evidence either way (see the module's docstring), unlike statsmodels
+        assert (got["statistic"], got["p"]) == (0.0, 1.0)
+        return
+    want = sm_mcnemar([[0, b], [c, 0]], exact=exact, correction=True)
+    assert got["statistic"] == pytest.approx(float(want.statistic), rel=1e-12)
+    assert got["p"] == pytest.approx(float(want.pvalue), rel=1e-9, abs=1e-15)
+
+
+@given(hs.lists(hs.floats(0, 1), min_size=1, max_size=12))
+def test_holm_is_statsmodels_multipletests(p):
+    from statsmodels.stats.multitest import multipletests
+
+    assert holm(p) == pytest.approx(multipletests(p, method="holm")[1], rel=1e-12)
+
+
+def test_holm_by_hand():
+    # sorted 0.01, 0.03, 0.04 times m = 3, 2, 1: 0.03, 0.06, 0.04; non-decreasing in that
+    # order: 0.03, 0.06, 0.06, back in the given order
+    assert holm([0.04, 0.01, 0.03]) == pytest.approx([0.06, 0.03, 0.06])

@@ -149,7 +149,7 @@ def study(
 
     # the analysis stack loads in a second process, forked before anything heavy is imported,
     # while this one checks the config, starts JAX and simulates
-    with analysis_process() as analyser, _bad_input():
+    with analysis_process(tables=False) as analyser, _bad_input():
         from phantomjam.study import load_study_config, run_study
         from phantomjam.study.protocol import is_balanced, order_description
 

@@ -6,7 +6,7 @@
 
 Each name loads its module on first use, so importing the package loads nothing: ``phantomjam
 study`` forks its analysis process (:mod:`phantomjam.study.process`) before pydantic, numpy or
-JAX are imported, and stats brings scipy.stats and statsmodels.
+JAX are imported, and stats brings scipy.special.
 """
 
 from __future__ import annotations

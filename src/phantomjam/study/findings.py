@@ -106,22 +106,11 @@ def dz_interval(t: float, n: int, level: float = 0.95) -> tuple[float, float, fl
     2001). NaN where t is."""
     if not np.isfinite(t) or n < 2:
         return math.nan, math.nan, math.nan
-    from scipy.optimize import brentq
-    from scipy.stats import nct
+    from scipy.special import nctdtrinc
 
     df, tail, root = n - 1, (1 - level) / 2, math.sqrt(n)
-    # the interval is ≈ t ± 1.96·√(1 + t²/2df) (normal approximation): bracket well outside it,
-    # where the tails are tiny but not yet lost to underflow
-    width = 1.0 + 4.0 * math.sqrt(1.0 + t * t / (2 * df))
-
-    # SciPy's noncentral t can return NaN far in a tail (df = 1, t = −3.62, λ = 8.4); there the
-    # probability is its limit: cdf → 0 (sf → 1) as λ grows past t, cdf → 1 (sf → 0) below it
-    def cdf(lam):
-        p = float(nct.cdf(t, df, lam))
-        return p if math.isfinite(p) else float(lam < t)
-
-    lo = brentq(lambda lam: (1.0 - cdf(lam)) - tail, t - width, t + width)
-    hi = brentq(lambda lam: cdf(lam) - tail, t - width, t + width)
+    # nctdtrinc(df, p, t): the noncentrality at which P(T ≤ t) = p (cdflib's inversion, ≈ 1e-6)
+    lo, hi = float(nctdtrinc(df, 1 - tail, t)), float(nctdtrinc(df, tail, t))
     return t / root, lo / root, hi / root
 
 
@@ -133,9 +122,9 @@ def risk_difference_interval(
     adding ½ to each of the four cells, which keeps its coverage at 0 or n discordant pairs."""
     if n < 1 or not (np.isfinite(only_a) and np.isfinite(only_b)):
         return math.nan, math.nan, math.nan
-    from scipy.stats import norm
+    from scipy.special import ndtri
 
-    z = float(norm.ppf(1 - (1 - level) / 2))
+    z = float(ndtri(1 - (1 - level) / 2))
     m = n + 2.0
     pa, pb = (only_a + 0.5) / m, (only_b + 0.5) / m
     se = math.sqrt(max(pa + pb - (pa - pb) ** 2, 0.0) / m)

@@ -41,11 +41,11 @@ import math
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import find_peaks
 
 from phantomjam.config import FAILURE_CONDITIONS
 from phantomjam.io import DataFileError, read_csv
 from phantomjam.recording import Recording
+from phantomjam.study import peaks
 from phantomjam.study.config import MetricParams
 
 
@@ -158,8 +158,8 @@ def transient_end_s(time_s, gap_m, min_drop_m: float = 0.05) -> float:
     findpeaks): the first local minimum of the gap that the gap afterwards rises at least
     ``min_drop_m`` above. NaN if the gap never does."""
     t, g = np.asarray(time_s, float), np.asarray(gap_m, float)
-    peaks, _ = find_peaks(-g, prominence=(min_drop_m if min_drop_m > 0 else None))
-    return float(t[peaks[0]]) if peaks.size else math.nan
+    first = peaks.first_prominent(-g, min_drop_m)
+    return math.nan if first is None else float(t[first])
 
 
 def study_cut_s(ends_s, round_to_s: float = 5.0) -> float:
@@ -216,9 +216,10 @@ def braking_instances(
         return 0
     dt = _step(t)
     s = smooth(b, round(smoothing_s / dt) if dt > 0 else 1)
-    # find_peaks skips the ends; pad with zeros so a press at an edge still counts
-    peaks, _ = find_peaks(np.concatenate([[0.0], s, [0.0]]), height=max(min_peak, 1e-12))
-    times = t[peaks - 1]
+    # a peak is never at an end: pad with zeros so a press at an edge still counts
+    padded = np.concatenate([[0.0], s, [0.0]])
+    top = peaks.local_maxima(padded)
+    times = t[top[padded[top] >= max(min_peak, 1e-12)] - 1]
     count, last = 0, -math.inf
     for tp in times:
         if tp - last >= merge_s:

@@ -1,6 +1,6 @@
 """The study's analysis in a second process (``phantomjam study``).
 
-The analysis stack (pandas, SciPy, statsmodels, matplotlib: ≈ 5–10 s of one core) loads in a
+The analysis stack (pandas, scipy.special, matplotlib: ≈ 3–6 s of one core) loads in a
 process forked before anything heavy is imported, while this one validates the config, starts
 JAX and simulates; that process then analyses the finished study in its folder. The engine's
 single-threaded phases (the config, JAX's import, the writes) leave a core free, so on a
@@ -30,8 +30,8 @@ ANALYSIS_MODULES = ("findings", "metrics", "report", "stats")
 class AnalysisProcess:
     """The second process: it imports the analysis stack at once, then analyses on request."""
 
-    def __init__(self, pool: ProcessPoolExecutor) -> None:
-        self._pool = pool
+    def __init__(self, pool: ProcessPoolExecutor, tables: bool = True) -> None:
+        self._pool, self._tables = pool, tables
         before = set(multiprocessing.active_children())
         self._ready = pool.submit(_import_analysis)
         self._workers = set(multiprocessing.active_children()) - before
@@ -43,17 +43,21 @@ class AnalysisProcess:
 
     def analyse(self, directory: Path, shown_as: Path, cfg: StudyConfig, plans: list):
         """``runner._complete_and_analyse`` in the second process; in this one if that process
-        died (the result is the same, only later)."""
+        died (the result is the same, only later). Without ``tables`` the result is (None, the
+        summary)."""
         from phantomjam.study.runner import _complete_and_analyse
 
+        args = (directory, shown_as, cfg, plans)
         try:
-            job = self._pool.submit(_complete_and_analyse, directory, shown_as, cfg, plans)
+            if not self._tables:  # the command line: this process never imports pandas
+                return self._pool.submit(_complete_and_summarise, *args).result()
+            job = self._pool.submit(_complete_and_analyse, *args)
             # the result holds tables: pandas loads here while the second process analyses
             import pandas  # noqa: F401
 
             return job.result()
         except BrokenProcessPool:
-            return _complete_and_analyse(directory, shown_as, cfg, plans)
+            return _complete_and_analyse(*args)
 
     def kill(self) -> None:
         """End the second process now, whatever it is doing (the study failed)."""
@@ -62,17 +66,18 @@ class AnalysisProcess:
 
 
 @contextlib.contextmanager
-def analysis_process() -> Iterator[AnalysisProcess | None]:
+def analysis_process(tables: bool = True) -> Iterator[AnalysisProcess | None]:
     """An :class:`AnalysisProcess` for ``run_study``, or None where processes cannot be forked
     (not Linux) or JAX has already started (a process forked after it is unsafe): call it
     first, before anything imports JAX. The process ends with the block (at once if the block
-    fails), or with this one."""
+    fails), or with this one. ``tables=False``: ``run_study`` returns None, not the tables (a
+    caller that only prints the summary, as the command line does)."""
     if not devices.can_fork():
         yield None
         return
     context = multiprocessing.get_context("fork")
     pool = ProcessPoolExecutor(1, mp_context=context, initializer=devices.die_with_parent)
-    analyser = AnalysisProcess(pool)
+    analyser = AnalysisProcess(pool, tables)
     try:
         yield analyser
     except BaseException:
@@ -88,3 +93,9 @@ def _import_analysis() -> int:
     for name in ANALYSIS_MODULES:
         importlib.import_module(f"phantomjam.study.{name}")
     return os.getpid()
+
+
+def _complete_and_summarise(directory: Path, shown_as: Path, cfg: StudyConfig, plans: list):
+    from phantomjam.study.runner import _complete_and_analyse
+
+    return None, _complete_and_analyse(directory, shown_as, cfg, plans)[1]

@@ -40,14 +40,15 @@ if TYPE_CHECKING:
     from phantomjam.study import metrics
     from phantomjam.study.process import AnalysisProcess
 
-# The analysis modules (metrics, stats, findings, report) import scipy, statsmodels and
-# matplotlib, ≈ 1.5 s: imported where first used, so a bad config or folder fails before that.
+# The analysis modules (metrics, stats, findings, report) import pandas, scipy.special and
+# matplotlib: imported where first used, so a bad config or folder fails before that.
 
 # Sessions per engine call (≈ 2.5 MB of recording each; rounded up to a multiple of the device
-# count). The 1 kHz loop's per-iteration cost does not grow with the batch, so
-# fewer, larger chunks are cheaper: 72 sessions took 1.0 s in one call, 1.5 s in chunks of 24,
-# 2.9 s in chunks of 12 (docs/performance.md); 24 keeps the progress bar moving (3 steps).
-CHUNK_SESSIONS = 24
+# count). The 1 kHz loop's per-iteration cost does not grow with the batch, so fewer, larger
+# chunks are cheaper: the default study's 72 sessions took 1.6–1.9 s in one call, 1.8–2.0 s in
+# chunks of 36 and 3.2–3.4 s in chunks of 24 (2 cores, docs/performance.md); 36 still moves the
+# progress bar half way.
+CHUNK_SESSIONS = 36
 
 
 @dataclasses.dataclass
@@ -70,14 +71,14 @@ def run_study(
     echo: Callable = print,
     resume: bool = False,
     analyser: AnalysisProcess | None = None,
-) -> StudyResult:
+) -> StudyResult | None:
     """Simulate every session (batched engine calls of one compiled program), write the runs
     and the protocol, analyse them, and swap the finished study in as ``out_dir``.
 
     ``out_dir`` must be new, empty or a study (replaced only once the new one is complete).
     ``resume``: keep the finished runs of a killed or failed study of the same config.
     ``analyser``: analyse in that process (:func:`phantomjam.study.process.analysis_process`)
-    rather than in this one."""
+    rather than in this one (None is returned if it was made without tables)."""
     from phantomjam.simulation import simulate_batch
 
     plans = protocol.plan(cfg)

@@ -1,4 +1,4 @@
-"""The seed's statistics (App. D; MODEL.md §7), from SciPy and statsmodels.
+"""The seed's statistics (App. D; MODEL.md §7), their distributions from ``scipy.special``.
 
 * value metrics: two-sided paired t-tests for each pair of conditions (t, df, p, the mean of
   the differences a − b with its 95 % confidence interval, Cohen's d_z = mean/SD of the
@@ -12,6 +12,12 @@
 
 A comparison uses the participants with a value in both conditions (the failure metrics exist
 only in haptic and automated).
+
+The tests are their textbook formulas over SciPy's special functions (Student's t: ``stdtr``,
+``stdtrit``; χ²: ``chdtrc``; binomial: ``bdtr``), the functions ``scipy.stats`` evaluates them
+with: importing ``scipy.stats`` and statsmodels costs ≈ 2.5 s of the analysis process's start,
+``scipy.special`` ≈ 0.6 s. tests/test_study_stats.py checks every test against
+``scipy.stats.ttest_rel``, statsmodels' ``mcnemar`` and ``multipletests(method="holm")``.
 """
 
 from __future__ import annotations
@@ -21,9 +27,7 @@ import math
 
 import numpy as np
 import pandas as pd
-from scipy import stats as st
-from statsmodels.stats.contingency_tables import mcnemar as sm_mcnemar
-from statsmodels.stats.multitest import multipletests
+from scipy import special
 
 from phantomjam.study.metrics import BINARY_METRICS, METRICS
 
@@ -51,15 +55,16 @@ def paired_t(a, b) -> dict:
         # identical differences: t undefined (SciPy gives NaN); report it as such
         return {**out, "statistic": math.nan, "df": n - 1, "p": math.nan, "ci_low": math.nan,
                 "ci_high": math.nan, "cohen_dz": math.nan}  # fmt: skip
-    res = st.ttest_rel(a, b)
-    ci = res.confidence_interval(0.95)
+    se, df = math.sqrt(d.var(ddof=1) / n), n - 1
+    t = d.mean() / se
+    half = float(special.stdtrit(df, 0.975)) * se  # the 95 % interval of the mean difference
     return {
         **out,
-        "statistic": float(res.statistic),
-        "df": int(res.df),
-        "p": float(res.pvalue),
-        "ci_low": float(ci.low),
-        "ci_high": float(ci.high),
+        "statistic": float(t),
+        "df": df,
+        "p": float(2 * special.stdtr(df, -abs(t))),
+        "ci_low": float(d.mean() - half),
+        "ci_high": float(d.mean() + half),
         "cohen_dz": float(d.mean() / sd),
     }
 
@@ -71,16 +76,12 @@ def mcnemar(b: int, c: int, exact: bool = False) -> dict:
     if b == c:  # no evidence either way (R's mcnemar.test: no correction, χ² = 0)
         return {"test": "McNemar exact" if exact else "McNemar χ²", "statistic": 0.0, "df": 1,
                 "p": 1.0}  # fmt: skip
-    res = sm_mcnemar([[0, b], [c, 0]], exact=exact, correction=True)
-    if exact:
-        return {"test": "McNemar exact", "statistic": float(res.statistic), "df": math.nan,
-                "p": float(res.pvalue)}  # fmt: skip
-    return {
-        "test": "McNemar χ²",
-        "statistic": float(res.statistic),
-        "df": 1,
-        "p": float(res.pvalue),
-    }
+    if exact:  # the smaller count against Binomial(b + c, ½), both tails
+        k = min(b, c)
+        p = min(1.0, 2 * float(special.bdtr(k, b + c, 0.5)))
+        return {"test": "McNemar exact", "statistic": float(k), "df": math.nan, "p": p}
+    chi2 = (abs(b - c) - 1) ** 2 / (b + c)
+    return {"test": "McNemar χ²", "statistic": chi2, "df": 1, "p": float(special.chdtrc(1, chi2))}
 
 
 def paired_mcnemar(a, b, exact: bool = False) -> dict:
@@ -136,5 +137,16 @@ def holm_correct(df: pd.DataFrame) -> pd.DataFrame:
         p = df.loc[idx, "p"]
         ok = p.notna()
         if ok.any():
-            df.loc[p[ok].index, "p_holm"] = multipletests(p[ok], method="holm")[1]
+            df.loc[p[ok].index, "p_holm"] = holm(p[ok].to_numpy(float))
     return df
+
+
+def holm(p) -> np.ndarray:
+    """Holm's step-down adjusted p-values: the i-th smallest of m is multiplied by m − i + 1,
+    made non-decreasing in that order, and capped at 1."""
+    p = np.asarray(p, float)
+    order = np.argsort(p, kind="stable")
+    stepped = np.maximum.accumulate(p[order] * (p.size - np.arange(p.size)))
+    adjusted = np.empty_like(p)
+    adjusted[order] = np.minimum(stepped, 1.0)
+    return adjusted
