@@ -128,10 +128,11 @@ def margins(fig, left=0.8, right=0.3, bottom=0.55, top=0.45, wspace=0.3, hspace=
 
 
 def figure_png(fig, dpi: int = 130) -> bytes:
-    """The figure rendered as PNG; the figure is closed."""
+    """The figure rendered as PNG (zlib's fastest level: ≈ 15 % of a figure's time at the
+    default level 6, for files ≈ 10 % larger); the figure is closed."""
     buf = io.BytesIO()
     try:
-        fig.savefig(buf, format="png", dpi=dpi)
+        fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})
     finally:
         plt.close(fig)
     return buf.getvalue()

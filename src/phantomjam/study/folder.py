@@ -369,12 +369,13 @@ def _is_number(x: Any) -> bool:
     return True
 
 
-def read_run(study: StudyFolder, name: str) -> Recording:
+def read_run(study: StudyFolder, name: str, read: Recording | None = None) -> Recording:
     """The recording in ``runs/NAME``, checked against its planned session: the same scenario
-    (by hash) and every sample up to the session's end."""
+    (by hash) and every sample up to the session's end. ``read``: that folder's recording, read
+    already (the study's analysis process reads each chunk's runs as they are written)."""
     plan = study.plans[name]
     d = study.directory / RUNS / name
-    rec = Recording.read(d)
+    rec = Recording.read(d) if read is None else read
     manifest = d / "manifest.json"
     stored = read_json(manifest).get("scenario_sha256")
     if stored is not None and stored != scenario_hash(rec.scenario):

@@ -59,6 +59,14 @@ class AnalysisProcess:
         except BrokenProcessPool:
             return _complete_and_analyse(*args)
 
+    def read_ahead(self, run_dirs: list[Path]) -> None:
+        """Have the second process read these runs while this one simulates the next ones (it
+        is idle then, and the reads are a second of the analysis); nothing if it died."""
+        from phantomjam.study.runner import read_ahead
+
+        with contextlib.suppress(BrokenProcessPool):
+            self._pool.submit(read_ahead, run_dirs)
+
     def kill(self) -> None:
         """End the second process now, whatever it is doing (the study failed)."""
         for worker in self._workers:

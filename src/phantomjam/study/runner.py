@@ -30,6 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from phantomjam.io import DataFileError, atomic_write_text, remove_orphan_tmp
+from phantomjam.recording import Recording
 from phantomjam.study import acceptance, folder, protocol
 from phantomjam.study.config import StudyConfig, analysis_end_s
 from phantomjam.study.unfinished import unfinished_runs
@@ -102,6 +103,8 @@ def run_study(
                 padded = chunk + [chunk[-1]] * (size - len(chunk))
                 recs = simulate_batch([p.scenario for p in padded], structure_from=everyone)
                 bar.update(_write_runs(staging.path, chunk, recs))
+                if analyser is not None:
+                    analyser.read_ahead([staging.path / folder.RUNS / p.name for p in chunk])
         analysed = analyser.analyse if analyser is not None else _complete_and_analyse
         result, summary = analysed(staging.path, Path(out_dir), cfg, plans)
     echo(summary)
@@ -183,7 +186,7 @@ def _analyse(study: folder.StudyFolder) -> StudyResult:
         cfg = cfg.model_copy(update={"acceptance": acc})
     data, example = {}, {}  # every run's signals; the example participant's whole recordings
     for row in sessions.itertuples(index=False):
-        rec = folder.read_run(study, row.run)
+        rec = folder.read_run(study, row.run, _read_ahead.pop(d / folder.RUNS / row.run, None))
         data[row.run] = metrics.SessionData.from_recording(rec)
         if row.participant == cfg.report.example_participant:
             example[row.condition] = rec
@@ -204,6 +207,17 @@ def _analyse(study: folder.StudyFolder) -> StudyResult:
     result = StudyResult(d, cfg, sessions, cut, table, s, f, scores, d / "report.html")
     report.write_report(result, data, example)
     return result
+
+
+# Recordings the analysis process read while the engine still ran, by run folder: taken (and
+# checked) by the analysis of the study that wrote them (AnalysisProcess.read_ahead).
+_read_ahead: dict[Path, Recording] = {}
+
+
+def read_ahead(run_dirs: list[Path]) -> None:
+    """Read these just-written runs into this process's memory for the analysis to come."""
+    for d in run_dirs:
+        _read_ahead[d] = Recording.read(d)
 
 
 def _complete_and_analyse(
