@@ -3,9 +3,11 @@
     python -m uv run python benchmarks/study_phases.py [--runs 3] [--participants 24]
 
 Each run is a fresh process (so imports count as they do for a user) that calls ``run_study``
-as the command does, with timers around its parts: ``import`` (phantomjam.study and the
+as the command does but analyses in the same process (the command's analysis runs in a second
+one, phantomjam.study.process), with timers around its parts: ``import`` (phantomjam.study and the
 engine), ``compile`` (JAX tracing, lowering and XLA compilation, or loading the program from the
-persistent cache: JAX's own monitoring events), ``simulate`` (the engine calls less their
+persistent cache or the stored executables of phantomjam.engine.compiled: monitoring events),
+``simulate`` (the engine calls less their
 compilation), ``write`` (the recordings), ``read`` (reading them back for the analysis),
 ``analyse`` (metrics, statistics, findings, tables), ``report`` (figures and report.html) and
 ``other`` (the rest: interpreter start, protocol, progress). ``total`` runs from the process's
@@ -59,6 +61,7 @@ def child(out: str, participants: int) -> None:
 
     import phantomjam.simulation as simulation
     import phantomjam.study as study_pkg
+    import phantomjam.study.runner  # noqa: F401  (the package loads its modules lazily)
     from phantomjam.recording import Recording
 
     spent["import"] = time.perf_counter() - start
@@ -67,6 +70,7 @@ def child(out: str, participants: int) -> None:
         "/jax/core/compile/jaxpr_trace_duration",
         "/jax/core/compile/jaxpr_to_mlir_module_duration",
         "/jax/core/compile/backend_compile_duration",
+        "/phantomjam/executables/load_duration",  # a stored program's load (engine.compiled)
     )
     hits = []
 
@@ -76,7 +80,11 @@ def child(out: str, participants: int) -> None:
 
     jax.monitoring.register_event_duration_secs_listener(on_duration)
     jax.monitoring.register_event_listener(
-        lambda event, **_: hits.append(1) if event == "/jax/compilation_cache/cache_hits" else 0
+        lambda event, **_: (
+            hits.append(1)
+            if event in ("/jax/compilation_cache/cache_hits", "/phantomjam/executables/loaded")
+            else 0
+        )
     )
 
     def timed(phase, fn):

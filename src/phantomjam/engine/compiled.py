@@ -25,6 +25,7 @@ import os
 import pickle
 import platform
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -34,6 +35,10 @@ from phantomjam import devices
 from phantomjam.io import DataFileError, atomic_write_bytes
 
 FOLDER = "phantomjam-executables"
+# JAX monitoring events (jax.monitoring listeners see them as JAX's own): a program loaded from
+# the folder, and the seconds its load took
+LOADED_EVENT = "/phantomjam/executables/loaded"
+LOAD_DURATION_EVENT = "/phantomjam/executables/load_duration"
 # The compile options of the stored programs: XLA's default, named, so that their key in JAX's
 # own cache is one no plain call shares (see the module's docstring).
 OPTIONS = {"xla_embed_ir_in_executable": False}
@@ -62,7 +67,15 @@ def call(jitted, *args, static_argnums: tuple[int, ...]):
     program = _loaded.get(key)
     if program is None:
         path = folder / f"{key}.bin"
-        program = _load(path) or _compile_and_store(jitted, args, path)
+        start = time.perf_counter()
+        program = _load(path)
+        if program is not None:
+            jax.monitoring.record_event(LOADED_EVENT)
+            jax.monitoring.record_event_duration_secs(
+                LOAD_DURATION_EVENT, time.perf_counter() - start
+            )
+        else:
+            program = _compile_and_store(jitted, args, path)
         _loaded[key] = program
     return program(*dynamic)
 
