@@ -19,7 +19,7 @@ BATCH = textwrap.dedent(
     """
     import hashlib, json, sys
     import numpy as np
-    from phantomjam.devices import configure
+    from phantomjam.devices import configure, settings
     configure()
     import phantomjam.engine.session as session
     from phantomjam import load_scenario, simulate_batch
@@ -35,7 +35,8 @@ BATCH = textwrap.dedent(
         for table in (rec.traffic, rec.ego):
             for name in sorted(table):
                 digest.update(name.encode() + np.ascontiguousarray(table[name]).tobytes())
-    folder = compiled._folder()
+    cache = settings().compilation_cache
+    folder = None if cache is None else cache / compiled.FOLDER
     files = sorted(p.name for p in folder.iterdir()) if folder and folder.exists() else []
     print(json.dumps([digest.hexdigest(), len(traced), files]))
     """

@@ -43,7 +43,9 @@ LOAD_DURATION_EVENT = "/phantomjam/executables/load_duration"
 # own cache is one no plain call shares (see the module's docstring).
 OPTIONS = {"xla_embed_ir_in_executable": False}
 
-_loaded: dict[str, object] = {}  # this process's programs by key
+# this process's programs by signature (the function, its static arguments, the arguments'
+# tree and avals): a dictionary look-up per call, ≈ the cost of a jitted call's own dispatch
+_loaded: dict[tuple, object] = {}
 _jax_cache_hits = [0]
 
 
@@ -59,14 +61,16 @@ def call(jitted, *args, static_argnums: tuple[int, ...]):
     """``jitted(*args)`` (``static_argnums`` as in its ``jax.jit``) from an executable kept on
     disk, compiled and stored on first use; a plain call where the compilation cache is off
     (``devices.configure(compilation_cache=False)``)."""
-    folder = _folder()
-    if folder is None:
+    cache = devices.ensure_configured().compilation_cache
+    if cache is None:
         return jitted(*args)
     dynamic = tuple(a for i, a in enumerate(args) if i not in static_argnums)
-    key = _key(jitted, [args[i] for i in static_argnums], dynamic)
-    program = _loaded.get(key)
+    static = [args[i] for i in static_argnums]
+    leaves, tree = jax.tree.flatten(dynamic)
+    signature = (jitted, *static, tree, *map(_aval, leaves))
+    program = _loaded.get(signature)
     if program is None:
-        path = folder / f"{key}.bin"
+        path = cache / FOLDER / f"{_key(jitted, static, dynamic)}.bin"
         start = time.perf_counter()
         program = _load(path)
         if program is not None:
@@ -76,14 +80,16 @@ def call(jitted, *args, static_argnums: tuple[int, ...]):
             )
         else:
             program = _compile_and_store(jitted, args, path)
-        _loaded[key] = program
+        _loaded[signature] = program
     return program(*dynamic)
 
 
 def stored(fn):
     """``jax.jit(fn)`` whose programs are kept on disk (:func:`call`): for the small host-side
     helpers that prepare a batch (each compiles in ≈ 0.05–0.25 s, under JAX's cache's
-    threshold, in every process)."""
+    threshold, in every process). A call costs ≈ 30 µs more than a jitted one's (a
+    ``jax.stages.Compiled`` checks its arguments in Python): ≈ 0.1 s for a batch of 1024
+    sessions, against ≈ 0.5 s of compiling saved in every process."""
     jitted = jax.jit(fn)
 
     @functools.wraps(fn)
@@ -91,11 +97,6 @@ def stored(fn):
         return call(jitted, *args, static_argnums=())
 
     return run
-
-
-def _folder() -> Path | None:
-    cache = devices.ensure_configured().compilation_cache
-    return None if cache is None else cache / FOLDER
 
 
 def _load(path: Path):
@@ -144,7 +145,7 @@ def _aval(x) -> tuple:
     """An argument as the program sees it: shape, dtype (a Python number's by NumPy's rule)
     and placement."""
     dtype = x.dtype if hasattr(x, "dtype") else np.result_type(x)
-    return np.shape(x), str(dtype), str(getattr(x, "sharding", ""))
+    return np.shape(x), dtype, getattr(x, "sharding", None)
 
 
 def _name(fn) -> str:
