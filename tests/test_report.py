@@ -95,10 +95,29 @@ def test_dz_is_t_over_root_n_with_the_noncentral_t_interval():
     d, lo, hi = dz_interval(2.2, 24)
     assert dz_interval(-2.2, 24) == pytest.approx((-d, -hi, -lo))
     assert all(math.isnan(x) for x in dz_interval(float("nan"), 24))
-    # two pairs (df = 1): SciPy's noncentral t gives NaN far in its tail (t = −3.62, λ ≈ 8.4);
-    # the interval still comes out, the mirror image of t = +3.62's
+    # two pairs (df = 1): SciPy's noncentral t gives NaN far in its tail (t = −3.62, λ ≈ 8.4),
+    # where dz_interval takes its limit; the interval still comes out, the mirror image of
+    # t = +3.62's
     d, lo, hi = dz_interval(3.620140526183386, 2)
     assert dz_interval(-3.620140526183386, 2) == pytest.approx((-d, -hi, -lo))
+
+
+@pytest.mark.parametrize(("t", "n"), [(2.2, 24), (-7.09, 24), (3.62, 2), (40.0, 6), (999.0, 3)])
+def test_the_dz_interval_bounds_are_the_noncentral_t_quantiles(t, n):
+    from scipy.stats import nct
+
+    # at the bounds' noncentralities λ = d·√n the observed t is the 97.5 % and 2.5 % quantile
+    d, lo, hi = dz_interval(t, n)
+    root = math.sqrt(n)
+    assert nct.cdf(t, n - 1, lo * root) == pytest.approx(0.975, abs=1e-9)
+    assert nct.cdf(t, n - 1, hi * root) == pytest.approx(0.025, abs=1e-9)
+    assert lo < d < hi
+
+
+def test_no_dz_interval_for_a_t_beyond_any_study():
+    # |t| > 1000 (numerically identical differences give 1e16): d_z alone, no interval
+    d, lo, hi = dz_interval(1e6, 7)
+    assert d == pytest.approx(1e6 / math.sqrt(7)) and math.isnan(lo) and math.isnan(hi)
 
 
 def test_risk_difference_uses_the_agresti_min_interval():

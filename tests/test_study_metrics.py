@@ -211,8 +211,10 @@ def test_merging_never_adds_instances(centres, merge):
     assert 1 <= merged <= braking_instances(t, b, smoothing_s=0.0, merge_s=0.0)
 
 
-# Signals with plateaus and ties (small integers), where the peak rules are easiest to get wrong
-_TIED = st.lists(st.integers(-3, 3), min_size=0, max_size=60).map(lambda v: np.array(v, float))
+# Signals with plateaus and ties (small integers), where the peak rules are easiest to get
+# wrong, and non-finite samples (a lab's recording may hold them)
+_SAMPLES = st.one_of(st.integers(-3, 3), st.sampled_from([math.nan, math.inf, -math.inf]))
+_TIED = st.lists(_SAMPLES, min_size=0, max_size=60).map(lambda v: np.array(v, float))
 
 
 @given(_TIED)
@@ -236,4 +238,6 @@ def test_the_first_prominent_peak_is_scipy_find_peaks_first(x, min_prominence):
     for p in find_peaks(x)[0]:  # and each peak's prominence is SciPy's
         from scipy.signal import peak_prominences
 
-        assert peaks.prominence(x, p) == peak_prominences(x, [p])[0][0]
+        want_p = peak_prominences(x, [p])[0][0]
+        got_p = peaks.prominence(x, p)
+        assert got_p == want_p or (math.isnan(got_p) and math.isnan(want_p))

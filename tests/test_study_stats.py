@@ -154,6 +154,13 @@ def test_holm_is_statsmodels_multipletests(p):
     assert holm(p) == pytest.approx(multipletests(p, method="holm")[1], rel=1e-12)
 
 
+def test_differences_equal_to_rounding_give_no_t():
+    # 0.1 added to 1…5 differs from 1…5 by 0.1 up to rounding (SD ≈ 1e-16): no t of 1e15
+    a = np.arange(1.0, 6.0)
+    res = paired_t(a + 0.1, a)
+    assert math.isnan(res["statistic"]) and res["mean_diff"] == pytest.approx(0.1)
+
+
 def test_holm_by_hand():
     # sorted 0.01, 0.03, 0.04 times m = 3, 2, 1: 0.03, 0.06, 0.04; non-decreasing in that
     # order: 0.03, 0.06, 0.06, back in the given order

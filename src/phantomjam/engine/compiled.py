@@ -5,18 +5,19 @@ new process still traces the session, lowers it to StableHLO and hashes that to 
 ≈ 2 s of a study's first engine call on a 2-core machine, twice the call itself. Here the
 compiled batch program is serialized (``jax.experimental.serialize_executable``) into the same
 cache folder, under a key of everything it is compiled from — phantomjam's source, JAX's
-versions and flags, XLA's flags, the host's CPU and devices, the static structure and the
-arguments' shapes, dtypes and placement — and a later process loads it in ≈ 0.25 s.
+versions and configuration, XLA's flags, the host's CPU and devices, the static structure and
+the arguments' shapes, dtypes and placement — and a later process loads it in ≈ 0.25 s.
 
 An executable that JAX loaded from its own cache does not serialize whole again (XLA:CPU leaves
 kernels out), so the program stored here is always compiled afresh: under compile options of
 its own (a key JAX's plain calls never use) and with JAX's cache kept from storing it. A file
-that does not load (corrupt, or written by another version) is compiled again and replaced;
-deleting the folder is always safe.
+that does not load (corrupt, or written by another version) is compiled again and replaced; one
+not loaded for 30 days is removed; deleting the folder is always safe.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.metadata
@@ -32,7 +33,7 @@ import jax
 import numpy as np
 
 from phantomjam import devices
-from phantomjam.io import DataFileError, atomic_write_bytes
+from phantomjam.io import atomic_write_bytes
 
 FOLDER = "phantomjam-executables"
 # JAX monitoring events (jax.monitoring listeners see them as JAX's own): a program loaded from
@@ -46,6 +47,7 @@ OPTIONS = {"xla_embed_ir_in_executable": False}
 # this process's programs by signature (the function, its static arguments, the arguments'
 # tree and avals): a dictionary look-up per call, ≈ the cost of a jitted call's own dispatch
 _loaded: dict[tuple, object] = {}
+KEEP_UNUSED_DAYS = 30  # a stored program not loaded for this long is removed
 _jax_cache_hits = [0]
 
 
@@ -106,7 +108,10 @@ def _load(path: Path):
         payload, in_tree, out_tree, device_ids = pickle.loads(path.read_bytes())
         by_id = {d.id: d for d in jax.devices()}
         on = [by_id[i] for i in device_ids]
-        return deserialize_and_load(payload, in_tree, out_tree, execution_devices=on)
+        program = deserialize_and_load(payload, in_tree, out_tree, execution_devices=on)
+        with contextlib.suppress(OSError):
+            os.utime(path)  # used now (see _prune)
+        return program
     except FileNotFoundError:
         return None
     except Exception:  # noqa: BLE001  (any unreadable file: compile again, replace it)
@@ -129,9 +134,20 @@ def _compile_and_store(jitted, args: tuple, path: Path):
             shardings = jax.tree.leaves(program.output_shardings)
             device_ids = sorted({d.id for sh in shardings for d in sh.device_set})
             atomic_write_bytes(path, pickle.dumps((*serialize(program), device_ids)))
-        except (OSError, DataFileError):
-            pass  # a read-only or full cache folder: the program still runs
+            _prune(path.parent)
+        except Exception:  # noqa: BLE001  (a full or read-only folder, a program that does not
+            pass  # serialize, say with a host callback: it still runs, compiled each process)
     return program
+
+
+def _prune(folder: Path) -> None:
+    """Remove the programs not used for :data:`KEEP_UNUSED_DAYS` (each load marks its file
+    used): every edit of phantomjam's source makes new keys, and the old files would pile up."""
+    oldest = time.time() - KEEP_UNUSED_DAYS * 86400
+    for old in folder.glob("*.bin"):
+        with contextlib.suppress(OSError):
+            if old.stat().st_mtime < oldest:
+                old.unlink()
 
 
 def _key(jitted, static: list, dynamic: tuple) -> str:
@@ -173,11 +189,18 @@ def _host() -> str:
         sys.version,
         os.environ.get("XLA_FLAGS", ""),
         repr(OPTIONS),
-        str(jax.config.jax_enable_x64),
+        _jax_settings(),
         f"{backend.platform} {backend.platform_version} {jax.device_count()}",
         platform.machine(),
         _cpu_flags(),
     ))  # fmt: skip
+
+
+def _jax_settings() -> str:
+    """JAX's configuration (x64, the PRNG, precision, …) but its cache and logging settings,
+    which change where programs are kept and what is printed, not what they compute."""
+    kept = sorted((k, v) for k, v in jax.config.values.items() if not ("cache" in k or "log" in k))
+    return repr(kept)
 
 
 def _cpu_flags() -> str:

@@ -99,19 +99,44 @@ def compare_with_seed(stats: pd.DataFrame, metrics: pd.DataFrame, cfg) -> pd.Dat
 # ----------------------------------------------------------------------------- effect sizes
 
 
+DZ_INTERVAL_MAX_T = 1000.0
+
+
 def dz_interval(t: float, n: int, level: float = 0.95) -> tuple[float, float, float]:
     """Cohen's d_z = t/√n of a paired t-test on n pairs, with its exact confidence interval:
     the noncentralities λ at which the observed t is the upper and the lower (1 − level)/2
     quantile of the noncentral t on n − 1 degrees of freedom, divided by √n (Cumming & Finch
-    2001). NaN where t is."""
+    2001). NaN where t is; the interval NaN beyond |t| = 1000 (no study's effect: where SciPy's
+    noncentral t takes milliseconds a call and then loses its precision)."""
     if not np.isfinite(t) or n < 2:
         return math.nan, math.nan, math.nan
-    from scipy.special import nctdtrinc
+    if abs(t) > DZ_INTERVAL_MAX_T:
+        return t / math.sqrt(n), math.nan, math.nan
+    from scipy.special import nctdtr
 
     df, tail, root = n - 1, (1 - level) / 2, math.sqrt(n)
-    # nctdtrinc(df, p, t): the noncentrality at which P(T ≤ t) = p (cdflib's inversion, ≈ 1e-6)
-    lo, hi = float(nctdtrinc(df, 1 - tail, t)), float(nctdtrinc(df, tail, t))
-    return t / root, lo / root, hi / root
+    # the interval is ≈ t ± 1.96·√(1 + t²/2df) (normal approximation): bracket well outside it,
+    # where the tails are tiny but not yet lost to underflow
+    width = 1.0 + 4.0 * math.sqrt(1.0 + t * t / (2 * df))
+
+    # SciPy's noncentral t can return NaN far in a tail (df = 1, t = −3.62, λ = 8.4); there the
+    # probability is its limit: cdf → 0 as λ grows past t, cdf → 1 below it
+    def cdf(lam: float) -> float:
+        p = float(nctdtr(df, lam, t))
+        return p if math.isfinite(p) else float(lam < t)
+
+    # P(T ≤ t) falls as λ grows: bisection to the last bit (scipy.special's own inversion,
+    # nctdtrinc, loses 1e-6 to 1e-3 of probability for t ≥ 30 and does not return for t ≈ 1e6)
+    def solve(p: float) -> float:
+        lo, hi = t - width, t + width
+        for _ in range(2100):  # a double's bisection ends in < 2100 halvings from any bracket
+            mid = 0.5 * (lo + hi)
+            if mid in (lo, hi):
+                break
+            lo, hi = (mid, hi) if cdf(mid) > p else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    return t / root, solve(1.0 - tail) / root, solve(tail) / root
 
 
 def risk_difference_interval(

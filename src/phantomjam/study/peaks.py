@@ -17,11 +17,11 @@ import numpy as np
 
 
 def local_maxima(x) -> np.ndarray:
-    """Indices of the peaks of ``x`` (finite samples), in order."""
+    """Indices of the peaks of ``x``, in order (a NaN is never a peak nor beside one)."""
     x = np.asarray(x, float)
     if x.size < 3:
         return np.zeros(0, dtype=np.intp)
-    starts = np.concatenate([[0], np.flatnonzero(np.diff(x) != 0) + 1])  # runs of equal samples
+    starts = np.concatenate([[0], np.flatnonzero(x[1:] != x[:-1]) + 1])  # runs of equal samples
     ends = np.concatenate([starts[1:] - 1, [x.size - 1]])
     level = x[starts]
     inner = np.arange(1, starts.size - 1)  # the first and last runs touch the signal's ends
@@ -32,12 +32,13 @@ def local_maxima(x) -> np.ndarray:
 
 
 def prominence(x, peak: int) -> float:
-    """The prominence of the peak at index ``peak`` of ``x``."""
+    """The prominence of the peak at index ``peak`` of ``x`` (a NaN bounds it like a higher
+    sample, as in SciPy)."""
     x = np.asarray(x, float)
     top = x[peak]
-    higher_left = np.flatnonzero(x[:peak] > top)
+    higher_left = np.flatnonzero(~(x[:peak] <= top))
     lo = higher_left[-1] + 1 if higher_left.size else 0
-    higher_right = np.flatnonzero(x[peak + 1 :] > top)
+    higher_right = np.flatnonzero(~(x[peak + 1 :] <= top))
     hi = peak + 1 + higher_right[0] if higher_right.size else x.size
     return float(top - max(x[lo : peak + 1].min(), x[peak:hi].min()))
 

@@ -57,7 +57,7 @@ class AnalysisProcess:
 
             return job.result()
         except BrokenProcessPool:
-            return _complete_and_analyse(*args)
+            return (_complete_and_analyse if self._tables else _complete_and_summarise)(*args)
 
     def read_ahead(self, run_dirs: list[Path]) -> None:
         """Have the second process read these runs while this one simulates the next ones (it

@@ -186,7 +186,7 @@ def _analyse(study: folder.StudyFolder) -> StudyResult:
         cfg = cfg.model_copy(update={"acceptance": acc})
     data, example = {}, {}  # every run's signals; the example participant's whole recordings
     for row in sessions.itertuples(index=False):
-        rec = folder.read_run(study, row.run, _read_ahead.pop(d / folder.RUNS / row.run, None))
+        rec = folder.read_run(study, row.run, _read_already(d / folder.RUNS / row.run))
         data[row.run] = metrics.SessionData.from_recording(rec)
         if row.participant == cfg.report.example_participant:
             example[row.condition] = rec
@@ -209,15 +209,29 @@ def _analyse(study: folder.StudyFolder) -> StudyResult:
     return result
 
 
-# Recordings the analysis process read while the engine still ran, by run folder: taken (and
-# checked) by the analysis of the study that wrote them (AnalysisProcess.read_ahead).
-_read_ahead: dict[Path, Recording] = {}
+# Recordings the analysis process read while the engine still ran, by run folder, with the
+# modification time of the folder's manifest then: taken (and checked) by the analysis of the
+# study that wrote them (AnalysisProcess.read_ahead), only if the manifest is still that one.
+_read_ahead: dict[Path, tuple[int, Recording]] = {}
 
 
 def read_ahead(run_dirs: list[Path]) -> None:
     """Read these just-written runs into this process's memory for the analysis to come."""
     for d in run_dirs:
-        _read_ahead[d] = Recording.read(d)
+        _read_ahead[d] = (_manifest_time(d), Recording.read(d))
+
+
+def _read_already(d: Path) -> Recording | None:
+    """The recording read ahead from run folder ``d``, if its manifest has not changed since."""
+    kept = _read_ahead.pop(d, None)
+    return kept[1] if kept is not None and kept[0] == _manifest_time(d) else None
+
+
+def _manifest_time(d: Path) -> int:
+    try:
+        return (d / "manifest.json").stat().st_mtime_ns
+    except OSError:
+        return -1
 
 
 def _complete_and_analyse(

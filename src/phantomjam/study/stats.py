@@ -51,8 +51,9 @@ def paired_t(a, b) -> dict:
         "mean_diff": d.mean(),
     }
     sd = d.std(ddof=1) if n > 1 else math.nan
-    if n < 2 or sd == 0 or not np.isfinite(sd):
-        # identical differences: t undefined (SciPy gives NaN); report it as such
+    if n < 2 or not np.isfinite(sd) or sd <= 1e-12 * abs(d.mean()):
+        # identical differences (to rounding: equal floats can give an SD of 1e-16 and a t of
+        # 1e16): t undefined (SciPy gives NaN for exactly equal ones); report it as such
         return {**out, "statistic": math.nan, "df": n - 1, "p": math.nan, "ci_low": math.nan,
                 "ci_high": math.nan, "cohen_dz": math.nan}  # fmt: skip
     se, df = math.sqrt(d.var(ddof=1) / n), n - 1
