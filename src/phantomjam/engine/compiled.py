@@ -28,6 +28,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import jax
 import numpy as np
@@ -46,7 +47,7 @@ OPTIONS = {"xla_embed_ir_in_executable": False}
 
 # this process's programs by signature (the function, its static arguments, the arguments'
 # tree and avals): a dictionary look-up per call, ≈ the cost of a jitted call's own dispatch
-_loaded: dict[tuple, object] = {}
+_loaded: dict[tuple, Any] = {}
 KEEP_UNUSED_DAYS = 30  # a stored program not loaded for this long is removed
 _jax_cache_hits = [0]
 
@@ -122,7 +123,7 @@ def _compile_and_store(jitted, args: tuple, path: Path):
     from jax.experimental.serialize_executable import serialize
 
     hits = _jax_cache_hits[0]
-    min_time = jax.config.jax_persistent_cache_min_compile_time_secs
+    min_time = jax.config.values["jax_persistent_cache_min_compile_time_secs"]
     jax.config.update("jax_persistent_cache_min_compile_time_secs", math.inf)
     try:
         program = jitted.lower(*args).compile(compiler_options=OPTIONS)
