@@ -79,7 +79,11 @@ def test_the_key_tells_apart_what_the_program_is_compiled_for():
     import numpy as np
 
     f = jax.jit(lambda x, n: x * n, static_argnums=(1,))
-    key = compiled._key
+
+    def key(jitted, static, dynamic):
+        leaves, tree = jax.tree.flatten(dynamic)
+        return compiled._key(jitted, static, tree, tuple(map(compiled._aval, leaves)))
+
     x = np.zeros(3, np.float32)
     assert key(f, [2], (x,)) == key(f, [2], (np.ones(3, np.float32),))  # values: no
     assert key(f, [2], (x,)) != key(f, [3], (x,))  # a static argument

@@ -70,10 +70,11 @@ def call(jitted, *args, static_argnums: tuple[int, ...]):
     dynamic = tuple(a for i, a in enumerate(args) if i not in static_argnums)
     static = [args[i] for i in static_argnums]
     leaves, tree = jax.tree.flatten(dynamic)
-    signature = (jitted, *static, tree, *map(_aval, leaves))
+    avals = tuple(map(_aval, leaves))
+    signature = (jitted, *static, tree, *avals)
     program = _loaded.get(signature)
     if program is None:
-        path = cache / FOLDER / f"{_key(jitted, static, dynamic)}.bin"
+        path = cache / FOLDER / f"{_key(jitted, static, tree, avals)}.bin"
         start = time.perf_counter()
         program = _load(path)
         if program is not None:
@@ -113,9 +114,7 @@ def _load(path: Path):
         with contextlib.suppress(OSError):
             os.utime(path)  # used now (see _prune)
         return program
-    except FileNotFoundError:
-        return None
-    except Exception:  # noqa: BLE001  (any unreadable file: compile again, replace it)
+    except Exception:  # noqa: BLE001  (none yet, or unreadable: compile again, replace it)
         return None
 
 
@@ -151,10 +150,9 @@ def _prune(folder: Path) -> None:
                 old.unlink()
 
 
-def _key(jitted, static: list, dynamic: tuple) -> str:
-    leaves, tree = jax.tree.flatten(dynamic)
-    shapes = [_aval(x) for x in leaves]
-    parts = (_host(), _name(jitted), *map(_describe, static), str(tree), repr(shapes))
+def _key(jitted, static: list, tree, avals: tuple) -> str:
+    """The file name of a program: a hash of everything it is compiled from."""
+    parts = (_host(), _name(jitted), *map(_describe, static), str(tree), repr(avals))
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 

@@ -47,17 +47,16 @@ class AnalysisProcess:
         summary)."""
         from phantomjam.study.runner import _complete_and_analyse
 
+        # the command line takes the summary only: its process never imports pandas
+        work = _complete_and_analyse if self._tables else _complete_and_summarise
         args = (directory, shown_as, cfg, plans)
         try:
-            if not self._tables:  # the command line: this process never imports pandas
-                return self._pool.submit(_complete_and_summarise, *args).result()
-            job = self._pool.submit(_complete_and_analyse, *args)
-            # the result holds tables: pandas loads here while the second process analyses
-            import pandas  # noqa: F401
-
+            job = self._pool.submit(work, *args)
+            if self._tables:  # the result holds tables: pandas loads while the second analyses
+                import pandas  # noqa: F401
             return job.result()
         except BrokenProcessPool:
-            return (_complete_and_analyse if self._tables else _complete_and_summarise)(*args)
+            return work(*args)
 
     def read_ahead(self, run_dirs: list[Path]) -> None:
         """Have the second process read these runs while this one simulates the next ones (it

@@ -50,23 +50,24 @@ def paired_t(a, b) -> dict:
         "mean_b": b.mean(),
         "mean_diff": d.mean(),
     }
-    sd = d.std(ddof=1) if n > 1 else math.nan
-    if n < 2 or not np.isfinite(sd) or sd <= 1e-12 * abs(d.mean()):
+    mean, var = out["mean_diff"], (d.var(ddof=1) if n > 1 else math.nan)
+    sd = math.sqrt(var)
+    if n < 2 or not np.isfinite(sd) or sd <= 1e-12 * abs(mean):
         # identical differences (to rounding: equal floats can give an SD of 1e-16 and a t of
         # 1e16): t undefined (SciPy gives NaN for exactly equal ones); report it as such
         return {**out, "statistic": math.nan, "df": n - 1, "p": math.nan, "ci_low": math.nan,
                 "ci_high": math.nan, "cohen_dz": math.nan}  # fmt: skip
-    se, df = math.sqrt(d.var(ddof=1) / n), n - 1
-    t = d.mean() / se
+    se, df = math.sqrt(var / n), n - 1
+    t = mean / se
     half = float(special.stdtrit(df, 0.975)) * se  # the 95 % interval of the mean difference
     return {
         **out,
         "statistic": float(t),
         "df": df,
         "p": float(2 * special.stdtr(df, -abs(t))),
-        "ci_low": float(d.mean() - half),
-        "ci_high": float(d.mean() + half),
-        "cohen_dz": float(d.mean() / sd),
+        "ci_low": float(mean - half),
+        "ci_high": float(mean + half),
+        "cohen_dz": float(mean / sd),
     }
 
 
